@@ -1,0 +1,146 @@
+"""The command line: the seed scenario's numbers, the results contract, bad input."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from conftest import SPIRAL, run_cli, spiral_dict, write_yaml
+from prpr_nlp.results import CSV_COLUMNS, SUMMARY_FIELDS, read_steps_csv
+
+
+@pytest.fixture(scope="module")
+def seed_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("seed") / "results"
+    p = run_cli("run", SPIRAL, "--out", out, "--methods", "evaluate")
+    assert p.returncode == 0, p.stderr
+    return out, p
+
+
+def _cases(out):
+    return {c["case"]: c for c in json.loads((out / "summary.json").read_text())["cases"]}
+
+
+def test_seed_scenario_reproduces_table1_evaluated_rows(seed_run):
+    out, _ = seed_run
+    cases = _cases(out)
+    rpr, held = cases["rpr_evaluate"], cases["evaluate_fixed-11-21-31"]
+    # Table 1: 666 N (printed energy is a misprint; 345 J recomputed), 387 N / 198 J.
+    assert rpr["max_force_N"] == pytest.approx(666.4, abs=1.0)
+    assert rpr["energy_J"] == pytest.approx(345.0, abs=2.0)
+    assert held["max_force_N"] == pytest.approx(387.3, abs=1.0)
+    assert held["energy_J"] == pytest.approx(197.9, abs=2.0)
+    for c in (rpr, held):
+        assert c["status"] == "ok" and c["singularity_crossings"] == 0
+
+
+def test_results_contract(seed_run):
+    out, p = seed_run
+    doc = json.loads((out / "summary.json").read_text())
+    sc = doc["scenario"]
+    assert sc["manipulator"]["stroke_m"] == [0.01, 0.29] and sc["trajectory"]["poses"] == 801
+    assert sc["solver"]["seed"] == 0
+    for c in doc["cases"]:
+        assert set(SUMMARY_FIELDS) <= set(c)
+        assert c["manipulator"] in ("3-PRPR", "3-RPR")
+        steps = read_steps_csv(out / c["steps_csv"])
+        assert list(steps)[: len(CSV_COLUMNS)] == CSV_COLUMNS
+        assert len(steps["k"]) == 801
+    rpr = read_steps_csv(out / "cases" / "rpr_evaluate.csv")
+    assert np.all(rpr["rho11_m"] == 0) and np.all(rpr["tau31_N"] == 0)
+    header = (out / "summary.csv").read_text().splitlines()[0].split(",")
+    assert header == list(SUMMARY_FIELDS)
+    assert not list(out.rglob("*.tmp")), "no temporary file may be left behind"
+    assert "[2/2]" in p.stderr
+
+
+def test_reported_figures_recompute_from_the_csv(seed_run):
+    """Max force and energy from the CSV alone, by the paper's definitions."""
+    out, _ = seed_run
+    for c in _cases(out).values():
+        s = read_steps_csv(out / c["steps_csv"])
+        rho = np.column_stack([s[f"rho{i}{j}_m"] for j in (1, 2) for i in (1, 2, 3)])
+        tau = np.column_stack([s[f"tau{i}{j}_N"] for j in (1, 2) for i in (1, 2, 3)])
+        assert c["max_force_N"] == pytest.approx(np.abs(tau).max(), rel=1e-12)
+        assert c["energy_J"] == pytest.approx(np.abs(tau[:-1] * np.diff(rho, axis=0)).sum(), rel=1e-12)
+        F = np.column_stack([s["fx_N"], s["fy_N"], s["mz_Nm"]])
+        assert np.all(np.isfinite(F))
+
+
+def test_quiet_and_help(tmp_path):
+    p = run_cli("run", SPIRAL, "--out", tmp_path / "r", "--quiet")
+    assert p.returncode == 0 and p.stderr == ""
+    h = run_cli("run", "--help")
+    assert h.returncode == 0 and "--methods" in h.stdout and "--quiet" in h.stdout
+
+
+def _bad(d, *path_value):
+    """Set nested key path (tuple) to value in the seed dict."""
+    path, value = path_value
+    node = d
+    for k in path[:-1]:
+        node = node[k]
+    if value is KeyError:
+        del node[path[-1]]
+    else:
+        node[path[-1]] = value
+    return d
+
+
+BAD = [
+    ("unknown key", (("manipulator", "base_sid_m"), 0.3),
+     "error: manipulator.base_sid_m: unknown key (allowed: base_side_m, platform_side_m, leg_angles_deg, "
+     "stroke_m, max_speed_m_s), got 0.3"),
+    ("wrong type", (("manipulator", "base_side_m"), "wide"),
+     "error: manipulator.base_side_m: must be a number, got 'wide'"),
+    ("min >= max", (("manipulator", "stroke_m"), [0.29, 0.01]),
+     "error: manipulator.stroke_m: min must be below max, got [0.29, 0.01]"),
+    ("negative length", (("manipulator", "platform_side_m"), -0.05),
+     "error: manipulator.platform_side_m: must be positive, got -0.05"),
+    ("nan", (("trajectory", "a_m"), float("nan")),
+     "error: trajectory.a_m: must be finite, got nan"),
+    ("unreachable pose", (("trajectory", "a_m"), 0.06),
+     "error: trajectory: pose 276 at (-0.1103, 0.0887) m is outside the reachable workspace of the 3-RPR: "
+     "leg 3 needs rho_32 = 0.2903 m, stroke [0.01, 0.29] m"),
+    ("bad method", (("cases", 0, "method"), "magic"),
+     "error: cases[0].method: must be one of evaluate, ppmp, ppmp-initial-pose, global, got 'magic'"),
+    ("bad actuator", (("cases", 1, "fixed"), [11, 41]),
+     "error: cases[1].fixed[1]: must be \"11\", \"21\" or \"31\", got 41"),
+    ("start outside stroke", (("cases", 1, "initial_rho1_m"), [0.29, 0.29, 0.3]),
+     "error: cases[1].initial_rho1_m[2]: must be within the stroke [0.01, 0.29], got 0.3"),
+    ("missing section value", (("wrench", "force_sign"), 2),
+     "error: wrench.force_sign: must be one of 1, -1, got 2"),
+]
+
+
+@pytest.mark.parametrize("label,change,message", BAD, ids=[b[0] for b in BAD])
+def test_bad_scenarios_give_one_line_and_status_2(tmp_path, label, change, message):
+    f = write_yaml(tmp_path / "bad.yaml", _bad(spiral_dict(), *change))
+    out = tmp_path / "out"
+    p = run_cli("run", f, "--out", out)
+    assert p.returncode == 2
+    assert p.stderr.strip() == message
+    assert "Traceback" not in p.stderr and len(p.stderr.strip().splitlines()) == 1
+    assert not out.exists()
+
+
+def test_missing_file_and_invalid_yaml(tmp_path):
+    out = tmp_path / "out"
+    p = run_cli("run", tmp_path / "nope.yaml", "--out", out)
+    assert (p.returncode, p.stderr.strip()) == (2, f"error: scenario: file not found, got '{tmp_path / 'nope.yaml'}'")
+    f = tmp_path / "broken.yaml"
+    f.write_text("name: x\nmanipulator: [1, 2\n")
+    p = run_cli("run", f, "--out", out)
+    assert p.returncode == 2
+    assert p.stderr.strip() == (f"error: scenario: invalid YAML at line 3, column 1: expected ',' or ']', "
+                                f"but got '<stream end>', got '{f}'")
+    assert not out.exists()
+
+
+def test_unknown_method_on_command_line(tmp_path):
+    p = run_cli("run", SPIRAL, "--out", tmp_path / "o", "--methods", "evaluate,foo")
+    assert p.returncode == 2
+    assert p.stderr.strip() == ("error: --methods: unknown method (one of evaluate, ppmp, ppmp-initial-pose, "
+                                "global), got 'foo'")
+    assert not (tmp_path / "o").exists()
