@@ -1,0 +1,263 @@
+"""Step 2 of the PPMP (Section 4): one pose's problem, and the whole pass as one CasADi function.
+
+At pose ``k`` the free base lengths minimise ``tau^T tau`` (Eq. 6, all six actuators)
+subject to the strokes (Eq. 8) and the velocity limits relative to pose ``k-1``
+(Eq. 9, finite differences). Two facts of the model make this cheap:
+
+* ``rho_i2`` depends on ``rho_i1`` alone, and ``rho_i2^2`` is a quadratic in it
+  (``A_i`` moves on a line). So the distal stroke and speed limits of leg ``i``
+  are an interval condition on ``rho_i1``: its allowed set is a box with possibly
+  a hole. The feasible set of the pose problem is therefore a product of
+  intervals, and we keep the component nearest the previous pose's solution,
+  where a warm-started local solver would stay.
+* A box-constrained problem in at most three variables is solved to high accuracy
+  by a few projected-Newton iterations (Bertsekas 1982) with a backtracking line
+  search. The iterations are unrolled into a CasADi function and the pass over
+  all poses is that function's ``mapaccum``: one call, no Python loop, no
+  symbolic rebuild per pose.
+
+The quadratic's coefficients come from the model by automatic differentiation,
+not from a second copy of the geometry. :mod:`prpr_nlp.ppmp_ipopt` solves the
+same pose problem with IPOPT as a reference.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from .dokr import free_indices
+from .model import Model
+
+#: Backtracking steps of the line search: alpha = 1, 1/2, ..., 2**-(LINE_SEARCH-1).
+LINE_SEARCH = 20
+#: A pose has converged when the Newton-scaled projected gradient is below this (m).
+CONVERGED_M = 1e-8
+#: ... or when the relative Newton decrement |g.d| / (1 + f) is below this.
+DECREMENT_TOL = 1e-13
+
+
+@dataclass(frozen=True)
+class StepSettings:
+    stroke: tuple[float, float]
+    max_speed: float
+    newton_iterations: int = 40
+    trust_radius_m: float = 2e-3  # first step's cap (infinity norm) at every pose
+    guard_margin: float = 0.0  # |det(J2)| margin of the singularity guard
+    guard_weight: float = 1e12  # weight of its exterior quadratic penalty
+
+
+def pose_objective(model: Model, fixed, settings: StepSettings):
+    """SX function ``(x_free, rho1_all, P, phi, F, sgn) -> (f, g, H, det)``.
+
+    ``f = tau^T tau`` plus, when ``sgn != 0``, the singularity guard's penalty
+    ``w max(0, margin - sgn det(J2))^2``; ``g`` and ``H`` are its gradient and
+    Hessian in the free base lengths.
+    """
+    free = free_indices(fixed)
+    x = ca.SX.sym("x", len(free))
+    rho1_in, P, phi, F, sgn = ca.SX.sym("rho1", 3), ca.SX.sym("P", 2), ca.SX.sym("phi"), ca.SX.sym("F", 3), \
+        ca.SX.sym("sgn")
+    rho1 = ca.vertcat(*[x[free.index(i)] if i in free else rho1_in[i] for i in range(3)])
+    ex = model.expressions(P, phi, rho1, F)
+    f = ca.sumsqr(ex["tau1"]) + ca.sumsqr(ex["tau2"])
+    viol = ca.fmax(0, settings.guard_margin - sgn * ex["det_J2"])
+    f = f + ca.if_else(sgn != 0, settings.guard_weight * viol ** 2, 0)
+    H, g = ca.hessian(f, x)
+    return ca.Function("pose_objective", [x, rho1_in, P, phi, F, sgn], [f, g, H, ex["det_J2"]])
+
+
+def distal_quadratic(model: Model):
+    """SX function ``(P, phi) -> (a, p, c)`` with ``rho_i2^2 = a_i r^2 - 2 p_i r + c_i`` in ``r = rho_i1``,
+    obtained from the model by differentiation at ``rho1 = 0``."""
+    P, phi, rho1 = ca.SX.sym("P", 2), ca.SX.sym("phi"), ca.SX.sym("rho1", 3)
+    q = model.expressions(P, phi, rho1, ca.DM.zeros(3))["rho2"] ** 2
+    dq = ca.diag(ca.jacobian(q, rho1))
+    d2q = ca.vertcat(*[ca.jacobian(dq[i], rho1[i]) for i in range(3)])
+    subs = lambda e: ca.substitute(e, rho1, ca.DM.zeros(3))
+    return ca.Function("distal_quadratic", [P, phi], [0.5 * subs(d2q), -0.5 * subs(dq), subs(q)])
+
+
+def _allowed_component(a, p, c, box_lo, box_hi, lo2, hi2, x0):
+    """Interval of ``r`` in ``[box_lo, box_hi]`` with ``lo2 <= sqrt(a r^2 - 2 p r + c) <= hi2``,
+    the component nearest ``x0``. Returns ``(lo, hi, nonempty)``."""
+    dU = p ** 2 - a * (c - hi2 ** 2)
+    sU = ca.sqrt(ca.fmax(dU, 0))
+    uL, uH = (p - sU) / a, (p + sU) / a
+    dL = p ** 2 - a * (c - lo2 ** 2)
+    sL = ca.sqrt(ca.fmax(dL, 0))
+    hole = dL > 0
+    hL, hH = ca.if_else(hole, (p - sL) / a, -ca.inf), ca.if_else(hole, (p + sL) / a, -ca.inf)
+    left_lo, left_hi = ca.fmax(box_lo, uL), ca.fmin(ca.fmin(box_hi, uH), ca.if_else(hole, hL, ca.inf))
+    right_lo, right_hi = ca.fmax(ca.fmax(box_lo, uL), ca.if_else(hole, hH, -ca.inf)), ca.fmin(box_hi, uH)
+    left_ok = ca.logic_and(left_lo <= left_hi, dU >= 0)
+    right_ok = ca.logic_and(ca.logic_and(right_lo <= right_hi, dU >= 0), hole)
+    dist = lambda lo, hi: ca.fmax(ca.fmax(lo - x0, x0 - hi), 0)
+    take_left = ca.logic_and(left_ok, ca.logic_or(ca.logic_not(right_ok), dist(left_lo, left_hi) <= dist(
+        right_lo, right_hi)))
+    lo = ca.if_else(take_left, left_lo, right_lo)
+    hi = ca.if_else(take_left, left_hi, right_hi)
+    return lo, hi, ca.logic_or(left_ok, right_ok)
+
+
+def _min_eigenvalue(A, n: int):
+    """Smallest eigenvalue of a symmetric n x n SX matrix, n <= 3, in closed form."""
+    if n == 1:
+        return A[0, 0]
+    if n == 2:
+        return 0.5 * (A[0, 0] + A[1, 1]) - ca.sqrt(0.25 * (A[0, 0] - A[1, 1]) ** 2 + A[0, 1] ** 2)
+    # Smith (1961): trigonometric solution of the characteristic cubic.
+    p1 = A[0, 1] ** 2 + A[0, 2] ** 2 + A[1, 2] ** 2
+    q = ca.trace(A) / 3
+    p2 = (A[0, 0] - q) ** 2 + (A[1, 1] - q) ** 2 + (A[2, 2] - q) ** 2 + 2 * p1
+    p = ca.sqrt(p2 / 6)
+    B = (A - q * ca.DM.eye(3)) / ca.fmax(p, 1e-300)
+    r = ca.fmin(ca.fmax(ca.det(B) / 2, -1), 1)
+    return ca.if_else(p > 0, q + 2 * p * ca.cos(ca.acos(r) / 3 + 2 * ca.pi / 3), q)
+
+
+def _newton_iteration(obj: ca.Function, n: int):
+    """SX function of one projected-Newton iteration on the box ``[l, u]``."""
+    x, l, u, radius = ca.SX.sym("x", n), ca.SX.sym("l", n), ca.SX.sym("u", n), ca.SX.sym("radius")
+    rho1, P, phi, F, sgn = ca.SX.sym("rho1", 3), ca.SX.sym("P", 2), ca.SX.sym("phi"), ca.SX.sym("F", 3), \
+        ca.SX.sym("sgn")
+    args = (rho1, P, phi, F, sgn)
+    f0, g, H, _ = obj(x, *args)
+    # Newton-scaled projected gradient at the start of the iteration, in metres
+    hs = ca.fmax(ca.fabs(ca.diag(H)), 1.0)
+    pg = ca.mmax(ca.fabs(x - ca.fmin(ca.fmax(x - g / hs, l), u)))
+    # Bertsekas' epsilon-active set: a coordinate within eps of a bound, pushed toward
+    # it, is held there; eps shrinks with the projected gradient near a solution.
+    eps = ca.fmin(1e-3, pg)
+    active = ca.logic_or(ca.logic_and(x <= l + eps, g > 0), ca.logic_and(x >= u - eps, g < 0))
+    m = 1 - active
+    # Newton on the free coordinates, a diagonally scaled gradient step on the held ones
+    # (the projection then stops them at their bound).
+    Hr = ca.diag(m) @ H @ ca.diag(m) + ca.diag(active * hs)
+    # If the reduced Hessian is not positive definite, shift it by just more than its
+    # most negative eigenvalue (closed form for n <= 3), so that the direction is one
+    # of descent that still follows the curvature.
+    lam = _min_eigenvalue(Hr, n)
+    scale = ca.fmax(ca.mmax(ca.fabs(ca.diag(Hr))), 1.0)
+    shift = ca.if_else(lam > 1e-10 * scale, 0, 1e-6 * scale - lam)
+    d = -ca.solve(Hr + shift * ca.DM.eye(n), g)
+    # Trust radius (infinity norm): the step is capped at `radius`, then halved along the
+    # projected arc x(a) = clip(x + a d) until Armijo's condition holds. The cap keeps
+    # the search local: when the previous pose's minimum vanishes (near a singularity)
+    # a full Newton step can leap to a distant basin that a cautious local solver such
+    # as IPOPT would not reach. Full capped steps double the radius.
+    dn = ca.fmax(ca.mmax(ca.fabs(d)), 1e-300)
+    d_cap = d * ca.fmin(1, radius / dn)
+    x_new, found, r_new = x, 0, radius
+    for j in reversed(range(LINE_SEARCH)):
+        xj = ca.fmin(ca.fmax(x + 2.0 ** -j * d_cap, l), u)
+        fj = obj(xj, *args)[0]
+        ok = fj <= f0 + 1e-4 * ca.dot(g, xj - x)
+        x_new = ca.if_else(ok, xj, x_new)
+        found = ca.if_else(ok, 1, found)
+        grown = ca.if_else(dn > radius, 2 * radius, radius) if j == 0 else 2.0 ** -j * ca.fmin(radius, dn)
+        r_new = ca.if_else(ok, ca.fmax(grown, 1e-12), r_new)
+    moved = ca.mmax(ca.fabs(x_new - x)) > 1e-14
+    # Converged: the projected gradient is tiny, or the Newton decrement is below what
+    # round-off in f can resolve (a narrow valley near a singularity stalls the line
+    # search there although the scaled gradient is not yet tiny).
+    decrement = ca.fabs(ca.dot(g, d)) / (1 + ca.fabs(f0))
+    converged = ca.logic_or(pg <= CONVERGED_M, decrement <= DECREMENT_TOL)
+    return ca.Function("newton_iteration", [x, radius, l, u, *args], [x_new, r_new, moved, converged])
+
+
+def _skip_when_done(it: ca.Function, n: int) -> ca.Function:
+    """Switch on ``done``: 0 runs one Newton iteration, 1 passes the state through."""
+    x, done, conv, iters = ca.MX.sym("x", n), ca.MX.sym("done"), ca.MX.sym("conv"), ca.MX.sym("iters")
+    radius = ca.MX.sym("radius")
+    l, u = ca.MX.sym("l", n), ca.MX.sym("u", n)
+    args = [ca.MX.sym("rho1", 3), ca.MX.sym("P", 2), ca.MX.sym("phi"), ca.MX.sym("F", 3), ca.MX.sym("sgn")]
+    ins = [x, radius, done, conv, iters, l, u, *args]
+    x_new, r_new, moved, converged = it(x, radius, l, u, *args)
+    stop = ca.logic_or(converged, ca.logic_not(moved))
+    run = ca.Function("iterate", ins, [x_new, r_new, stop, converged, iters + moved])
+    skip = ca.Function("skip", ins, [x, radius, done, conv, iters])
+    return ca.Function.conditional("newton_or_skip", [run, skip], run)
+
+
+class Step2:
+    """The pose problem of one DOKR combination, and the pass over a trajectory.
+
+    Built once per combination (symbolic construction happens here); :meth:`run`
+    only evaluates.
+    """
+
+    def __init__(self, model: Model, fixed, settings: StepSettings):
+        self.model, self.fixed, self.settings = model, tuple(fixed), settings
+        self.free = free_indices(fixed)
+        self.step = self._build_step()
+        self._passes: dict[int, ca.Function] = {}
+
+    def _build_step(self) -> ca.Function:
+        s, model, free = self.settings, self.model, self.free
+        lo, hi = s.stroke
+        state = ca.MX.sym("state", 6)  # [rho1; rho2] of the previous pose
+        P, phi, F, dt, sgn = ca.MX.sym("P", 2), ca.MX.sym("phi"), ca.MX.sym("F", 3), ca.MX.sym("dt"), \
+            ca.MX.sym("sgn")
+        rho1p, rho2p = state[:3], state[3:]
+        reach = s.max_speed * dt
+        a, p, c = distal_quadratic(model)(P, phi)
+        lo2, hi2 = ca.fmax(lo, rho2p - reach), ca.fmin(hi, rho2p + reach)
+        feasible = 1
+        lbs, ubs = [], []
+        for i in range(3):
+            if i in free:
+                l_i, u_i, ok = _allowed_component(a[i], p[i], c[i], ca.fmax(lo, rho1p[i] - reach),
+                                                  ca.fmin(hi, rho1p[i] + reach), lo2[i], hi2[i], rho1p[i])
+                lbs.append(l_i)
+                ubs.append(u_i)
+                feasible = ca.logic_and(feasible, ok)
+            else:
+                r2 = ca.sqrt(a[i] * rho1p[i] ** 2 - 2 * p[i] * rho1p[i] + c[i])
+                feasible = ca.logic_and(feasible, ca.logic_and(r2 >= lo2[i] - 1e-12, r2 <= hi2[i] + 1e-12))
+        iters, conv = ca.MX(0), ca.MX(1)  # a pose with no free base length has nothing to solve
+        if free:
+            l, u = ca.vertcat(*lbs), ca.vertcat(*ubs)
+            u = ca.fmax(u, l)  # an empty interval is reported by `feasible`; keep the box well formed
+            x = ca.fmin(ca.fmax(rho1p[free], l), u)
+            it = _newton_iteration(pose_objective(model, self.fixed, s), len(free))
+            # Unrolled iterations; once converged (or stalled at round-off) the rest are
+            # skipped by a switch, so that a pose costs only the iterations it needs.
+            guarded = _skip_when_done(it, len(free))
+            done, radius = ca.MX(0), ca.MX(s.trust_radius_m)
+            for _ in range(s.newton_iterations):
+                x, radius, done, conv, iters = guarded(done, x, radius, done, conv, iters, l, u, rho1p, P, phi,
+                                                       F, sgn)
+            rho1 = ca.vertcat(*[x[free.index(i)] if i in free else rho1p[i] for i in range(3)])
+        else:
+            rho1 = rho1p
+        rho2 = model.expressions(P, phi, rho1, ca.DM.zeros(3))["rho2"]
+        return ca.Function("ppmp_step", [state, P, phi, F, dt, sgn],
+                           [ca.vertcat(rho1, rho2), feasible, conv, iters],
+                           ["state", "P", "phi", "F", "dt", "sgn"], ["next", "feasible", "converged", "iters"])
+
+    def pass_function(self, n_poses: int) -> ca.Function:
+        """The pass over ``n_poses`` poses: ``step.mapaccum`` over ``n_poses - 1`` steps."""
+        if n_poses not in self._passes:
+            self._passes[n_poses] = self.step.mapaccum("ppmp_pass", n_poses - 1)
+        return self._passes[n_poses]
+
+    def run(self, tr, F, rho1_0, keep_sign: bool = False, stop=None):
+        """Pass from ``rho1_0`` at pose 0 along ``tr``.
+
+        Returns ``(rho1 (n, 3), feasible (N-1,), converged (N-1,), iters (N-1,), sgn)``
+        where row ``k`` of the flags is pose ``k + 1``. With ``keep_sign`` the guard
+        keeps the sign of ``det(J2)`` at pose 0 (``sgn``), else ``sgn = 0``.
+        """
+        rho1_0 = np.asarray(rho1_0, float)
+        ev0 = self.model.evaluate(tr.P[:1], tr.phi[:1], rho1_0[None], F[:1])
+        sgn = float(np.sign(ev0["det_J2"][0])) if keep_sign else 0.0
+        N = tr.n_poses if stop is None else stop
+        state0 = np.concatenate([rho1_0, ev0["rho2"][0]])
+        out = self.pass_function(N)(state0, tr.P[1:N].T, tr.phi[None, 1:N], F[1:N].T, tr.dt[None, :N - 1],
+                                    sgn)
+        states = np.column_stack([state0, np.asarray(out[0])])
+        flags = [np.asarray(o).ravel() for o in out[1:]]
+        return states[:3].T, flags[0] > 0.5, flags[1] > 0.5, flags[2].astype(int), sgn
