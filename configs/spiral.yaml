@@ -31,7 +31,35 @@ cases:
     method: evaluate
   - method: evaluate            # Table 1, "11, 21 and 31" fixed at the printed lengths
     initial_rho1_m: [0.29, 0.29, 0.29]
+  - method: ppmp-initial-pose   # the original method of [16]: forces minimised at pose 0
+  - method: ppmp                # step 1 (Eq. 7) then step 2, for the eight DOKR combinations
+    fixed: all-combinations
+  - method: ppmp                # the same, keeping the sign of det(J2) in every step
+    fixed: all-combinations
+    singularity_guard: true
+  - method: ppmp-initial-pose
+    singularity_guard: true
+  # Table 1's printed initial configurations, rerun as given (step 2 only)
+  - {id: printed_16, method: ppmp, initial: given, initial_rho1_m: [0.288, 0.288, 0.283]}
+  - {id: printed_none, method: ppmp, initial: given, initial_rho1_m: [0.054, 0.202, 0.290]}
+  - {id: printed_11, method: ppmp, fixed: ["11"], initial: given, initial_rho1_m: [0.010, 0.239, 0.280]}
+  - {id: printed_21, method: ppmp, fixed: ["21"], initial: given, initial_rho1_m: [0.259, 0.290, 0.017]}
+  - {id: printed_31, method: ppmp, fixed: ["31"], initial: given, initial_rho1_m: [0.019, 0.182, 0.290]}
+  - {id: printed_11-21, method: ppmp, fixed: ["11", "21"], initial: given, initial_rho1_m: [0.290, 0.290, 0.290]}
+  - {id: printed_11-31, method: ppmp, fixed: ["11", "31"], initial: given, initial_rho1_m: [0.290, 0.290, 0.290]}
+  - {id: printed_21-31, method: ppmp, fixed: ["21", "31"], initial: given, initial_rho1_m: [0.074, 0.118, 0.255]}
+  - {id: printed_11-21-31, method: ppmp, fixed: ["11", "21", "31"], initial: given, initial_rho1_m: [0.290, 0.290, 0.290]}
 
 solver:
-  seed: 0
+  seed: 0                       # seeds every multistart
   between_step_samples: 16      # samples of the segment between two poses
+  step2: newton                 # PPMP step 2: projected Newton (fast) or ipopt (reference)
+  newton_iterations: 40
+  trust_radius_m: 0.002
+  multistart_points: 64         # step 1: Latin hypercube points, besides corners, centre and [16]'s start
+  local_searches: 4             # compass searches from the best starts
+  local_evaluations: 120        # passes per compass search
+  initial_pose_grid: 5          # ppmp-initial-pose: 5 x 5 x 5 local solves at pose 0
+  threads: 0                    # passes evaluated in parallel (0: every core)
+  singularity_guard: false      # default of the cases' singularity_guard
+  guard_margin: 0.002           # |det(J2)| kept above this when guarded

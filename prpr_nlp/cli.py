@@ -49,7 +49,7 @@ def _progress(quiet: bool, text: str) -> None:
 
 
 def cmd_run(args) -> int:
-    from .results import write_case_csv, write_summary
+    from .results import write_case_csv, write_summary, write_table1
     from .runner import run_case
 
     scenario = load(args.scenario)
@@ -70,6 +70,8 @@ def cmd_run(args) -> int:
                                   f"{res.singularity_crossings} time(s); max force between poses "
                                   f"{res.max_force_between_steps_N:.1f} N")
     write_summary(args.out, scenario, results)
+    if any(r.method != "evaluate" for r in results):
+        write_table1(args.out)
     _progress(args.quiet, f"wrote {args.out}/summary.json")
     return 0
 

@@ -244,6 +244,30 @@ class Step2:
             self._passes[n_poses] = self.step.mapaccum("ppmp_pass", n_poses - 1)
         return self._passes[n_poses]
 
+    def run_many(self, tr, F, starts, keep_sign: bool = False, threads: int = 1):
+        """Passes from several starts in one call (``map`` of the pass, ``threads`` in parallel).
+
+        Returns ``(rho1 (m, N, 3), feasible (m, N-1), converged (m, N-1))``.
+        """
+        starts = np.atleast_2d(np.asarray(starts, float))
+        m, N = starts.shape[0], tr.n_poses
+        ev0 = self.model.evaluate(np.repeat(tr.P[:1], m, 0), np.repeat(tr.phi[:1], m), starts,
+                                  np.repeat(F[:1], m, 0))
+        sgn = np.sign(ev0["det_J2"]) if keep_sign else np.zeros(m)
+        key = (N, m, threads)
+        if key not in self._passes:
+            self._passes[key] = self.pass_function(N).map(m, "thread", threads) if threads > 1 else \
+                self.pass_function(N).map(m)
+        state0 = np.hstack([starts, ev0["rho2"]])
+        rep = lambda a: np.tile(a, (1, m))
+        out = self._passes[key](state0.T, rep(tr.P[1:].T), rep(tr.phi[None, 1:]), rep(F[1:].T),
+                                rep(tr.dt[None, :]), np.repeat(sgn, N - 1)[None, :])
+        states = np.asarray(out[0]).reshape(6, m, N - 1)
+        rho1 = np.concatenate([starts.T[:, :, None], states[:3]], axis=2).transpose(1, 2, 0)
+        feas = np.asarray(out[1]).reshape(m, N - 1) > 0.5
+        conv = np.asarray(out[2]).reshape(m, N - 1) > 0.5
+        return rho1, feas, conv
+
     def run(self, tr, F, rho1_0, keep_sign: bool = False, stop=None):
         """Pass from ``rho1_0`` at pose 0 along ``tr``.
 

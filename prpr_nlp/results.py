@@ -36,7 +36,7 @@ CSV_COLUMNS = (
 ).split(",")
 
 SUMMARY_FIELDS = (
-    "case", "manipulator", "method", "fixed", "initial_rho1_m", "max_force_N", "energy_J",
+    "case", "manipulator", "method", "fixed", "initial", "singularity_guard", "initial_rho1_m", "max_force_N", "energy_J",
     "singularity_crossings", "max_force_between_steps_N", "status", "message", "wall_s", "steps_csv",
 )
 
@@ -67,6 +67,8 @@ class CaseResult:
     manipulator: str
     method: str
     fixed: list
+    initial: str  # "given" or "optimise": where initial_rho1_m came from
+    singularity_guard: bool
     initial_rho1_m: list
     max_force_N: float | None
     energy_J: float | None
@@ -137,22 +139,42 @@ def singularity_crossings(det_J2: np.ndarray) -> int:
     return int(np.count_nonzero(s[1:] * s[:-1] <= 0))
 
 
+def _segment_forces(model: Model, tr: Trajectory, F, rho1, steps: np.ndarray, samples: int):
+    """|tau| max and det(J2) at ``samples`` interior points (endpoints included) of the
+    straight segments from pose k to k+1, k in ``steps``: (len(steps), samples + 2) each."""
+    u = np.arange(0, samples + 2) / (samples + 1)
+    lerp = lambda X: (X[steps, None] * (1 - u)[None, :, None] + X[steps + 1, None] * u[None, :, None]).reshape(
+        -1, X.shape[1])
+    ev = model.evaluate(lerp(tr.P), lerp(tr.phi[:, None])[:, 0], lerp(rho1), lerp(F))
+    tau = np.abs(np.hstack([ev["tau1"], ev["tau2"]])).max(axis=1)
+    return tau.reshape(len(steps), -1), ev["det_J2"].reshape(len(steps), -1)
+
+
+#: Samples of a step on which det(J2) changes sign, where the force peaks sharply.
+DENSE_SAMPLES = 2048
+
+
 def max_force_between_steps(model: Model, tr: Trajectory, F: np.ndarray, rho1: np.ndarray,
                             samples: int) -> float:
     """Largest |tau| sampled on the straight segments between consecutive poses.
 
     Pose, wrench and base lengths are interpolated linearly; ``samples`` interior
-    points per step, endpoints included. Catches a singularity crossed between
-    two poses, where the force is large though it is small at both.
+    points per step, endpoints included, and :data:`DENSE_SAMPLES` on every step
+    where det(J2) changes sign. Catches a singularity crossed between two poses,
+    where the force is large though it is small at both. Near a crossing the true
+    supremum is unbounded; the figure is what the sampling sees.
     """
     n = rho1.shape[0]
     if n < 2:
         return max_force(pose_table(model, tr, F, rho1))
-    u = np.arange(0, samples + 2) / (samples + 1)  # 0 .. 1
-    lerp = lambda X: (X[:n - 1, None] * (1 - u)[None, :, None] + X[1:n, None] * u[None, :, None]).reshape(
-        -1, X.shape[1])
-    ev = model.evaluate(lerp(tr.P), lerp(tr.phi[:, None])[:, 0], lerp(rho1), lerp(F))
-    return float(np.max(np.abs(np.hstack([ev["tau1"], ev["tau2"]]))))
+    tau, det = _segment_forces(model, tr, F, rho1, np.arange(n - 1), samples)
+    s = np.sign(det)
+    crossing = np.flatnonzero(np.any(s[:, 1:] * s[:, :-1] <= 0, axis=1))
+    best = float(np.max(tau))
+    if crossing.size:
+        dense, _ = _segment_forces(model, tr, F, rho1, crossing, DENSE_SAMPLES)
+        best = max(best, float(np.max(dense)))
+    return best
 
 
 def feasibility_violation(steps: dict, tr: Trajectory, stroke, max_speed, manipulator: str):
@@ -199,6 +221,7 @@ def build_case_result(case, model: Model, tr: Trajectory, F: np.ndarray, sol: So
     crossings = singularity_crossings(steps["det_J2"]) if ok_rows else 0
     return CaseResult(
         case=case.id, manipulator=case.manipulator, method=case.method, fixed=list(case.fixed),
+        initial=case.initial, singularity_guard=case.singularity_guard,
         initial_rho1_m=[float(x) for x in (rho1[0] if ok_rows and model.redundant else
                                            (case.initial_rho1_m or (0.0, 0.0, 0.0)))],
         max_force_N=max_force(steps) if ok_rows else None,
@@ -286,3 +309,12 @@ def read_steps_csv(path) -> dict[str, np.ndarray]:
         rows = list(csv.reader(fh))
     head, body = rows[0], rows[1:]
     return {h: np.array([float(r[i]) if r[i] != "" else np.nan for r in body]) for i, h in enumerate(head)}
+
+
+def write_table1(out_dir) -> None:
+    """``DIR/table1.md`` from ``DIR/summary.json`` (so it can be redrawn without solving)."""
+    from .table1 import table1_markdown
+
+    out = Path(out_dir)
+    summary = json.loads((out / "summary.json").read_text())
+    atomic_write_text(out / "table1.md", table1_markdown(summary))

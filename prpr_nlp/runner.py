@@ -24,7 +24,9 @@ def evaluate(scenario, case, model: Model, tr, F) -> Solution:
 
 def method_table() -> dict:
     """Method name -> function. Imported lazily so that a method's module loads only when used."""
-    return {"evaluate": evaluate}
+    from .ppmp import run_ppmp
+
+    return {"evaluate": evaluate, "ppmp": run_ppmp, "ppmp-initial-pose": run_ppmp}
 
 
 def run_case(scenario, case, tr, F, models: dict | None = None) -> CaseResult:

@@ -134,6 +134,20 @@ WRENCH_KEYS = {
 SOLVER_KEYS = {
     "seed": (_num(integer=True, nonneg=True), 0),
     "between_step_samples": (_num(integer=True, lo=1, hi=1000), 16),
+    # PPMP step 2 (ppmp_step.py): projected Newton, or IPOPT pose by pose (reference)
+    "step2": (_choice("newton", "ipopt"), "newton"),
+    "newton_iterations": (_num(integer=True, lo=1, hi=1000), 40),
+    "trust_radius_m": (_num(positive=True, hi=1.0), 0.002),
+    # PPMP step 1 (Eq. 7): seeded multistart, then compass searches from the best starts
+    "multistart_points": (_num(integer=True, lo=1, hi=100_000), 64),
+    "local_searches": (_num(integer=True, nonneg=True, hi=1000), 4),
+    "local_evaluations": (_num(integer=True, lo=4, hi=100_000), 120),
+    "threads": (_num(integer=True, nonneg=True, hi=256), 0),  # passes evaluated in parallel; 0: all cores
+    # ppmp-initial-pose: grid of local solves per axis at pose 0
+    "initial_pose_grid": (_num(integer=True, lo=1, hi=50), 5),
+    # keep the sign of det(J2) in every PPMP step, |det(J2)| >= guard_margin
+    "singularity_guard": (_bool, False),
+    "guard_margin": (_num(positive=True, hi=1.0), 0.002),
 }
 
 CASE_KEYS = {
@@ -143,6 +157,7 @@ CASE_KEYS = {
     "fixed": (None, None),  # checked in _case
     "initial": (_choice("given", "optimise"), None),
     "initial_rho1_m": (None, None),
+    "singularity_guard": (_bool, None),  # default: solver.singularity_guard
 }
 
 _TOP_KEYS = ("name", "manipulator", "trajectory", "wrench", "cases", "solver")
@@ -205,6 +220,7 @@ class CaseSpec:
     fixed: tuple[str, ...]
     initial: str
     initial_rho1_m: tuple | None
+    singularity_guard: bool = False
 
 
 @dataclass(frozen=True)
@@ -259,7 +275,7 @@ def _fixed(path, v) -> list[tuple[str, ...]]:
     return [tuple(sorted(out))]
 
 
-def _cases(raw, manip: dict) -> list[CaseSpec]:
+def _cases(raw, manip: dict, solver: dict) -> list[CaseSpec]:
     if not isinstance(raw, list) or not raw:
         raise ScenarioError("cases", "must be a non-empty list of cases", raw)
     cases, seen = [], {}
@@ -284,6 +300,11 @@ def _cases(raw, manip: dict) -> list[CaseSpec]:
                 if not lo <= r <= hi:
                     raise ScenarioError(f"{path}.initial_rho1_m[{i}]", f"must be within the stroke [{lo}, {hi}]", r)
         initial = c["initial"]
+        guard = solver["singularity_guard"] if c["singularity_guard"] is None else c["singularity_guard"]
+        if guard and c["method"] not in ("ppmp", "ppmp-initial-pose"):
+            raise ScenarioError(f"{path}.singularity_guard", "applies to the PPMP methods only", guard)
+        if guard and solver["step2"] == "ipopt":
+            raise ScenarioError(f"{path}.singularity_guard", "needs solver.step2: newton", guard)
         if c["method"] == "evaluate":
             if initial == "optimise":
                 raise ScenarioError(f"{path}.initial", "evaluate optimises nothing: the start must be given", initial)
@@ -310,6 +331,8 @@ def _cases(raw, manip: dict) -> list[CaseSpec]:
                 cid = f"rpr_{c['method']}" if rpr else f"{c['method']}_fixed-{fixed_tag(fixed)}"
             else:
                 cid = c["id"] if len(combos) == 1 else f"{c['id']}_fixed-{fixed_tag(fixed)}"
+            if guard and c["id"] is None:
+                cid += "_guard"
             if not re.fullmatch(r"[A-Za-z0-9_.+-]+", cid):
                 raise ScenarioError(f"{path}.id", "may only hold letters, digits and _ . + -", cid)
             if cid in seen:
@@ -317,7 +340,7 @@ def _cases(raw, manip: dict) -> list[CaseSpec]:
                                     cid)
             seen[cid] = j
             cases.append(CaseSpec(cid, c["manipulator"], c["method"], fixed, initial,
-                                  None if rho0 is None else tuple(rho0)))
+                                  None if rho0 is None else tuple(rho0), bool(guard)))
     return cases
 
 
@@ -356,8 +379,8 @@ def from_dict(raw, base_dir=".") -> Scenario:
                             manip["platform_side_m"])
     trajectory = _kinded("trajectory", raw.get("trajectory"), TRAJECTORY_KEYS, _COMMON_TRAJ)
     wrench = _kinded("wrench", raw.get("wrench"), WRENCH_KEYS)
-    cases = _cases(raw.get("cases"), manip)
     solver = _section("solver", raw.get("solver"), SOLVER_KEYS)
+    cases = _cases(raw.get("cases"), manip, solver)
     sc = Scenario(
         name=name,
         manipulator=ManipulatorSpec(**{k: tuple(v) if isinstance(v, list) else v for k, v in manip.items()}),

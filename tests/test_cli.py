@@ -69,7 +69,7 @@ def test_reported_figures_recompute_from_the_csv(seed_run):
 
 
 def test_quiet_and_help(tmp_path):
-    p = run_cli("run", SPIRAL, "--out", tmp_path / "r", "--quiet")
+    p = run_cli("run", SPIRAL, "--out", tmp_path / "r", "--quiet", "--methods", "evaluate")
     assert p.returncode == 0 and p.stderr == ""
     h = run_cli("run", "--help")
     assert h.returncode == 0 and "--methods" in h.stdout and "--quiet" in h.stdout
@@ -109,6 +109,10 @@ BAD = [
      "error: cases[1].fixed[1]: must be \"11\", \"21\" or \"31\", got 41"),
     ("start outside stroke", (("cases", 1, "initial_rho1_m"), [0.29, 0.29, 0.3]),
      "error: cases[1].initial_rho1_m[2]: must be within the stroke [0.01, 0.29], got 0.3"),
+    ("start chosen by the method", (("cases", 2, "initial"), "given"),
+     "error: cases[2].initial: ppmp-initial-pose chooses its own start, got 'given'"),
+    ("guard on evaluate", (("cases", 1, "singularity_guard"), True),
+     "error: cases[1].singularity_guard: applies to the PPMP methods only, got True"),
     ("missing section value", (("wrench", "force_sign"), 2),
      "error: wrench.force_sign: must be one of 1, -1, got 2"),
 ]

@@ -1,0 +1,136 @@
+"""Benchmark suite: prints a table and writes benchmarks/results/<suite>.md and .csv.
+
+    python benchmarks/run.py step2      # one 801-pose PPMP step-2 pass per combination
+    python benchmarks/run.py table1     # the whole Table 1 run through the command line
+    python benchmarks/run.py all
+
+Figures are medians over repeated runs, with min and max. Results are measured on
+the machine that runs this script; benchmarks/results/reference.md keeps one
+committed table with the date and machine it came from.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import datetime
+import json
+import os
+from pathlib import Path
+import platform
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from prpr_nlp import ppmp, scenario as S  # noqa: E402
+from prpr_nlp.dokr import DOKR_COMBINATIONS, fixed_tag  # noqa: E402
+from prpr_nlp.model import Model  # noqa: E402
+from prpr_nlp.paper import TABLE1  # noqa: E402
+from prpr_nlp.ppmp_ipopt import Step2Ipopt  # noqa: E402
+
+OUT = ROOT / "benchmarks" / "results"
+
+
+def machine() -> str:
+    return (f"{datetime.date.today().isoformat()}, {platform.machine()}, {os.cpu_count()} cores, "
+            f"Python {platform.python_version()}")
+
+
+def write_table(name: str, title: str, header: list[str], rows: list[list], note: str = "") -> None:
+    OUT.mkdir(parents=True, exist_ok=True)
+    with open(OUT / f"{name}.csv", "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(header)
+        w.writerows(rows)
+    fmt = lambda v: f"{v:.4g}" if isinstance(v, float) else str(v)
+    md = [f"# {title}", "", f"Measured {machine()}.", "", "| " + " | ".join(header) + " |",
+          "|" + "---|" * len(header)] + ["| " + " | ".join(fmt(v) for v in r) + " |" for r in rows]
+    if note:
+        md += ["", note]
+    text = "\n".join(md) + "\n"
+    (OUT / f"{name}.md").write_text(text)
+    print(text)
+
+
+def _seed():
+    sc = S.load(ROOT / "configs" / "spiral.yaml")
+    tr = sc.build_trajectory()
+    return sc, tr, sc.build_wrench(tr), Model(sc.manipulator.geometry)
+
+
+def _median_min_max(xs):
+    return statistics.median(xs), min(xs), max(xs)
+
+
+def bench_step2(repeats: int) -> None:
+    """One 801-pose step-2 pass from Table 1's printed start of each combination."""
+    sc, tr, F, model = _seed()
+    starts = {tuple(f): s for _, f, s, *_ in TABLE1[1:-1]}
+    rows = []
+    for fixed in DOKR_COMBINATIONS:
+        t0 = time.perf_counter()
+        solver = ppmp.Step2(model, fixed, ppmp.step_settings(sc))
+        build = time.perf_counter() - t0
+        solver.run(tr, F, starts[fixed])  # first call allocates the mapped pass
+        times = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            rho1, feas, conv, iters, _ = solver.run(tr, F, starts[fixed])
+            times.append(time.perf_counter() - t0)
+        ref = Step2Ipopt(model, fixed, ppmp.step_settings(sc))
+        t0 = time.perf_counter()
+        rho_ref = ref.run(tr, F, starts[fixed])[0]
+        t_ipopt = time.perf_counter() - t0
+        med, lo, hi = _median_min_max(times)
+        rows.append([fixed_tag(fixed), build, med, lo, hi, int(iters.sum()), int((~conv).sum()), t_ipopt,
+                     t_ipopt / med, float(np.abs(rho1 - rho_ref).max())])
+    write_table("step2", "PPMP step 2: one 801-pose pass",
+                ["fixed", "build_s", "pass_median_s", "pass_min_s", "pass_max_s", "newton_iterations",
+                 "unconverged_poses", "ipopt_loop_s", "speed-up", "max_diff_vs_ipopt_m"], rows,
+                f"Median of {repeats} passes from the printed start of each row; `ipopt_loop_s` is the same pass "
+                "with an IPOPT nlpsol per pose in a Python loop (one run).")
+
+
+def bench_table1(repeats: int) -> None:
+    """The whole seed scenario (Table 1 with step 1 for all eight combinations) from the command line."""
+    rows = []
+    for methods in ("ppmp,ppmp-initial-pose,evaluate",):
+        walls = []
+        for _ in range(repeats):
+            with tempfile.TemporaryDirectory() as tmp:
+                t0 = time.perf_counter()
+                subprocess.run([sys.executable, "-m", "prpr_nlp", "run", str(ROOT / "configs" / "spiral.yaml"),
+                                "--out", tmp, "--methods", methods, "--quiet"], check=True, cwd=ROOT)
+                walls.append(time.perf_counter() - t0)
+                cases = json.loads((Path(tmp) / "summary.json").read_text())["cases"]
+        med, lo, hi = _median_min_max(walls)
+        step1 = sum(c["stats"].get("step1_wall_s", 0.0) for c in cases)
+        rows.append([methods, len(cases), med, lo, hi, step1])
+    write_table("table1", "The whole Table 1 run (configs/spiral.yaml)",
+                ["methods", "cases", "wall_median_s", "wall_min_s", "wall_max_s", "step1_total_s"], rows,
+                f"Whole process, {repeats} run(s); includes step 1 for the eight combinations, with and "
+                "without the singularity guard, and the printed starts.")
+
+
+SUITES = {"step2": bench_step2, "table1": bench_table1}
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("suite", choices=[*SUITES, "all"])
+    p.add_argument("--repeats", type=int, default=None, help="runs per figure (default: 11 for step2, 1 else)")
+    args = p.parse_args(argv)
+    for name in SUITES if args.suite == "all" else [args.suite]:
+        SUITES[name](args.repeats or (11 if name == "step2" else 1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
