@@ -145,6 +145,13 @@ SOLVER_KEYS = {
     "threads": (_num(integer=True, nonneg=True, hi=256), 0),  # passes evaluated in parallel; 0: all cores
     # ppmp-initial-pose: grid of local solves per axis at pose 0
     "initial_pose_grid": (_num(integer=True, lo=1, hi=50), 5),
+    # whole-trajectory NLP (whole_trajectory.py)
+    "formulation": (_choice("condensed", "lifted"), "condensed"),
+    "dp_grid_m": (_num(positive=True, hi=0.1), 0.01),  # cell of the dynamic-programming initialiser
+    "second_stage": (_choice("energy", "tau2", "none"), "energy"),
+    "force_slack": (_num(nonneg=True, hi=1.0), 0.005),  # second stage keeps max force <= (1 + slack) t*
+    "ipopt_max_iter": (_num(integer=True, lo=1, hi=100_000), 3000),
+    "ipopt_max_wall_s": (_num(positive=True), 600.0),
     # keep the sign of det(J2) in every PPMP step, |det(J2)| >= guard_margin
     "singularity_guard": (_bool, False),
     "guard_margin": (_num(positive=True, hi=1.0), 0.002),
