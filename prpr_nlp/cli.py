@@ -1,7 +1,8 @@
-"""Command line: ``python -m prpr_nlp run SCENARIO.yaml --out DIR``.
+"""Command line: ``python -m prpr_nlp run SCENARIO.yaml --out DIR [--plots]`` and ``python -m prpr_nlp plot DIR``.
 
 A scenario error prints one line to stderr and exits with status 2, before
-anything is created under ``--out``.
+anything is created under ``--out``; so does a results folder that ``plot``
+cannot read.
 """
 
 from __future__ import annotations
@@ -12,6 +13,8 @@ import sys
 from . import __version__
 from .exceptions import ScenarioError
 from .scenario import METHODS, load
+
+FORMATS = ("png", "pdf")  # as prpr_nlp.plots.FORMATS; not imported here so that run loads no matplotlib
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -27,6 +30,15 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--methods", default=None,
                    help=f"comma-separated methods to run, of {', '.join(METHODS)} (default: every case)")
     r.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    r.add_argument("--plots", action="store_true", help="draw the figures into DIR/figures after the run")
+    r.add_argument("--plot-format", choices=FORMATS, default="png",
+                   help="format of the figures with --plots (default: %(default)s)")
+    q = sub.add_parser("plot", help="redraw the figures of a results folder, without solving",
+                       description="Draw DIR/figures from DIR/summary.json and DIR/cases/*.csv.")
+    q.add_argument("dir", help="results folder written by run --out")
+    q.add_argument("--format", choices=FORMATS, default="png", help="figure format (default: %(default)s)")
+    q.add_argument("--cases", default=None, help="comma-separated case ids to draw (default: every case)")
+    q.add_argument("--quiet", action="store_true", help="no progress on stderr")
     return p
 
 
@@ -73,13 +85,31 @@ def cmd_run(args) -> int:
     if any(r.method != "evaluate" for r in results):
         write_table1(args.out)
     _progress(args.quiet, f"wrote {args.out}/summary.json")
+    if args.plots:
+        _plot(args.out, args.plot_format, None, args.quiet)
+    return 0
+
+
+def _plot(out, fmt, cases, quiet) -> None:
+    from .plots import ResultsError, plot_results
+
+    try:
+        files = plot_results(out, fmt=fmt, cases=cases)
+    except OSError as exc:
+        raise ResultsError("figures", f"cannot write ({exc.strerror or exc})", str(exc.filename or out)) from None
+    _progress(quiet, f"wrote {len(files)} figures to {out}/figures")
+
+
+def cmd_plot(args) -> int:
+    cases = None if args.cases is None else [c.strip() for c in args.cases.split(",") if c.strip()]
+    _plot(args.dir, args.format, cases, args.quiet)
     return 0
 
 
 def main(argv=None) -> int:
     args = _parser().parse_args(argv)
     try:
-        return cmd_run(args)
+        return {"run": cmd_run, "plot": cmd_plot}[args.command](args)
     except ScenarioError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
