@@ -2,6 +2,8 @@
 
     python benchmarks/run.py step2      # one 801-pose PPMP step-2 pass per combination
     python benchmarks/run.py table1     # the whole Table 1 run through the command line
+    python benchmarks/run.py global     # method global per DOKR combination
+    python benchmarks/run.py formulations  # condensed versus lifted, warm and cold starts
     python benchmarks/run.py all
 
 Figures are medians over repeated runs, with min and max. Results are measured on
@@ -119,7 +121,75 @@ def bench_table1(repeats: int) -> None:
                 "without the singularity guard, and the printed starts.")
 
 
-SUITES = {"step2": bench_step2, "table1": bench_table1}
+def _global_case(sc, fixed):
+    from prpr_nlp.scenario import CaseSpec
+
+    return CaseSpec(f"global_fixed-{fixed_tag(fixed)}", "3-PRPR", "global", tuple(fixed), "optimise", None)
+
+
+def bench_global(repeats: int) -> None:
+    """Method global per combination: initialiser, build and solve times, forces."""
+    from prpr_nlp.global_method import run_global
+    from prpr_nlp.results import build_case_result
+
+    sc, tr, F, model = _seed()
+    rows = []
+    for fixed in DOKR_COMBINATIONS:
+        case = _global_case(sc, fixed)
+        walls, res = [], None
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            sol = run_global(sc, case, model, tr, F)
+            walls.append(time.perf_counter() - t0)
+            res = build_case_result(case, model, tr, F, sol, sc, walls[-1])
+        st = res.stats
+        med, lo, hi = _median_min_max(walls)
+        rows.append([fixed_tag(fixed), res.status, res.max_force_N, res.max_force_between_steps_N, res.energy_J,
+                     res.singularity_crossings, st.get("stage1_N"), st.get("stage1_energy_J"),
+                     st.get("initialiser_s"), st.get("build_s"), st.get("final_solve_s"),
+                     sum(x["iterations"] for x in st.get("starts", [])), med, lo, hi])
+    write_table("global", "Method global: the whole-trajectory NLP per combination",
+                ["fixed", "status", "max_N", "between_steps_N", "energy_J", "crossings", "stage1_N",
+                 "stage1_energy_J", "initialiser_s", "build_s", "final_solve_s", "stage1_iterations",
+                 "wall_median_s", "wall_min_s", "wall_max_s"], rows,
+                f"{repeats} run(s) per combination. `final_solve_s`: the stage-1 IPOPT solve that gave the kept "
+                "solution; `build_s`: symbolic construction and the creation of the nlpsol instances.")
+
+
+def bench_formulations(repeats: int) -> None:
+    """Condensed versus lifted, none fixed: from the DP start (warm) and from poor starts (cold)."""
+    from prpr_nlp.dp_initialiser import dp_paths
+    from prpr_nlp.results import max_force, pose_table, singularity_crossings
+    from prpr_nlp.whole_trajectory import WholeTrajectoryNLP
+
+    sc, tr, F, model = _seed()
+    man, s = sc.manipulator, sc.solver
+    dp = dp_paths(model, tr, F, (), man.stroke_m, man.max_speed_m_s, s["dp_grid_m"], s["guard_margin"], 2)
+    sign, (dp_rho, _) = min(dp.items(), key=lambda kv: kv[1][1])
+    starts = {"dp (warm)": (dp_rho, True), "constant 0.15 m (cold)": (np.full((tr.n_poses, 3), 0.15), False),
+              "constant 0.25 m (cold)": (np.full((tr.n_poses, 3), 0.25), False)}
+    rows = []
+    for form in ("condensed", "lifted"):
+        t0 = time.perf_counter()
+        nlp = WholeTrajectoryNLP(model, (), tr, F, man.stroke_m, man.max_speed_m_s, s["guard_margin"], form, "none")
+        nlp.solver(True), nlp.solver(False)
+        build = time.perf_counter() - t0
+        for label, (rho0, warm) in starts.items():
+            times = []
+            for _ in range(repeats):
+                r, t, st = nlp.solve(rho0, sign, warm=warm)
+                times.append(st["solve_s"])
+            steps = pose_table(model, tr, F, r)
+            med, lo, hi = _median_min_max(times)
+            rows.append([form, label, nlp.n_w, nlp.n_g, build, st["return_status"], st["iterations"], med, lo, hi,
+                         max_force(steps), singularity_crossings(steps["det_J2"])])
+    write_table("formulations", "Condensed versus lifted (none fixed, stage 1)",
+                ["formulation", "start", "variables", "constraints", "build_s", "ipopt", "iterations",
+                 "solve_median_s", "solve_min_s", "solve_max_s", "max_N", "crossings"], rows,
+                f"{repeats} solve(s) each; the sign of det(J2) is the DP's best.")
+
+
+SUITES = {"step2": bench_step2, "table1": bench_table1, "global": bench_global, "formulations": bench_formulations}
 
 
 def main(argv=None) -> int:

@@ -39,6 +39,8 @@ cases:
     singularity_guard: true
   - method: ppmp-initial-pose
     singularity_guard: true
+  - method: global              # the whole-trajectory NLP, for the eight combinations
+    fixed: all-combinations
   # Table 1's printed initial configurations, rerun as given (step 2 only)
   - {id: printed_16, method: ppmp, initial: given, initial_rho1_m: [0.288, 0.288, 0.283]}
   - {id: printed_none, method: ppmp, initial: given, initial_rho1_m: [0.054, 0.202, 0.290]}
@@ -62,4 +64,13 @@ solver:
   initial_pose_grid: 5          # ppmp-initial-pose: 5 x 5 x 5 local solves at pose 0
   threads: 0                    # passes evaluated in parallel (0: every core)
   singularity_guard: false      # default of the cases' singularity_guard
-  guard_margin: 0.002           # |det(J2)| kept above this when guarded
+  guard_margin: 0.002           # |det(J2)| kept above this when guarded, and by global
+  formulation: condensed        # global: tau2 = J2^-T F as an expression, or lifted (tau2 variables)
+  dp_grid_m: 0.014              # global: cell of the dynamic-programming initialiser
+  global_refine: 2              # global: best starts refined by IPOPT
+  global_ppmp_step1: false      # global: also start from the PPMP's step 1 (slower)
+  ipopt_max_iter: 500           # global: IPOPT budget per stage-1 solve
+  ipopt_max_wall_s: 30          # global: wall-time budget per IPOPT solve
+  second_stage: energy          # global: then minimise energy (or tau2, or none)
+  force_slack: 0.005            # global stage 2 keeps the max force within 0.5 % of stage 1
+  stage2_max_iter: 200          # global: IPOPT budget of stage 2

@@ -24,9 +24,10 @@ def evaluate(scenario, case, model: Model, tr, F) -> Solution:
 
 def method_table() -> dict:
     """Method name -> function. Imported lazily so that a method's module loads only when used."""
+    from .global_method import run_global
     from .ppmp import run_ppmp
 
-    return {"evaluate": evaluate, "ppmp": run_ppmp, "ppmp-initial-pose": run_ppmp}
+    return {"evaluate": evaluate, "ppmp": run_ppmp, "ppmp-initial-pose": run_ppmp, "global": run_global}
 
 
 def run_case(scenario, case, tr, F, models: dict | None = None) -> CaseResult:

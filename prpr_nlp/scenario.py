@@ -31,6 +31,8 @@ def _num(positive=False, nonneg=False, lo=None, hi=None, integer=False):
     def check(path, v):
         if isinstance(v, bool) or not isinstance(v, (int, float)):
             raise ScenarioError(path, "must be a number", v)
+        if isinstance(v, int) and abs(v) > 1.7976931348623157e308:  # beyond the largest float
+            raise ScenarioError(path, "must be finite", v)
         if integer and not float(v).is_integer():
             raise ScenarioError(path, "must be an integer", v)
         if not math.isfinite(v):
@@ -57,7 +59,7 @@ def _vec(n, **kw):
 
 def _choice(*choices):
     def check(path, v):
-        if v not in choices:
+        if v not in choices or isinstance(v, bool) and not any(v is c for c in choices):  # True == 1
             raise ScenarioError(path, f"must be one of {', '.join(map(str, choices))}", v)
         return v
     return check
@@ -82,10 +84,17 @@ def _stroke(path, v):
     return [lo, hi]
 
 
+def _leg_angles(path, v):
+    a = _vec(3, lo=-720.0, hi=720.0)(path, v)
+    if any(abs(math.remainder(a[i] - a[j], 360.0)) < 1e-9 for i, j in ((0, 1), (1, 2), (0, 2))):
+        raise ScenarioError(path, "must be three distinct angles (mod 360)", v)  # else n_i1 = 0/0
+    return a
+
+
 MANIPULATOR_KEYS: dict[str, tuple[Callable, Any]] = {
     "base_side_m": (_num(positive=True, hi=100.0), 0.3),
     "platform_side_m": (_num(positive=True, hi=100.0), 0.05),
-    "leg_angles_deg": (_vec(3, lo=-720.0, hi=720.0), [90.0, 210.0, 330.0]),
+    "leg_angles_deg": (_leg_angles, [90.0, 210.0, 330.0]),
     "stroke_m": (_stroke, [0.01, 0.29]),
     "max_speed_m_s": (_num(positive=True), 0.15),
 }
@@ -147,11 +156,14 @@ SOLVER_KEYS = {
     "initial_pose_grid": (_num(integer=True, lo=1, hi=50), 5),
     # whole-trajectory NLP (whole_trajectory.py)
     "formulation": (_choice("condensed", "lifted"), "condensed"),
-    "dp_grid_m": (_num(positive=True, hi=0.1), 0.01),  # cell of the dynamic-programming initialiser
+    "dp_grid_m": (_num(positive=True, hi=0.1), 0.014),  # cell of the dynamic-programming initialiser
     "second_stage": (_choice("energy", "tau2", "none"), "energy"),
     "force_slack": (_num(nonneg=True, hi=1.0), 0.005),  # second stage keeps max force <= (1 + slack) t*
-    "ipopt_max_iter": (_num(integer=True, lo=1, hi=100_000), 3000),
-    "ipopt_max_wall_s": (_num(positive=True), 600.0),
+    "ipopt_max_iter": (_num(integer=True, lo=1, hi=100_000), 500),
+    "global_refine": (_num(integer=True, lo=1, hi=100), 2),  # best starts refined by IPOPT
+    "global_ppmp_step1": (_bool, False),  # also start from the full PPMP (step 1) of the combination
+    "stage2_max_iter": (_num(integer=True, lo=1, hi=100_000), 200),  # IPOPT budget of the second stage
+    "ipopt_max_wall_s": (_num(positive=True), 30.0),  # per IPOPT solve
     # keep the sign of det(J2) in every PPMP step, |det(J2)| >= guard_margin
     "singularity_guard": (_bool, False),
     "guard_margin": (_num(positive=True, hi=1.0), 0.002),
@@ -308,7 +320,7 @@ def _cases(raw, manip: dict, solver: dict) -> list[CaseSpec]:
                     raise ScenarioError(f"{path}.initial_rho1_m[{i}]", f"must be within the stroke [{lo}, {hi}]", r)
         initial = c["initial"]
         guard = solver["singularity_guard"] if c["singularity_guard"] is None else c["singularity_guard"]
-        if guard and c["method"] not in ("ppmp", "ppmp-initial-pose"):
+        if guard and c["method"] not in ("ppmp", "ppmp-initial-pose"):  # global always keeps the sign
             raise ScenarioError(f"{path}.singularity_guard", "applies to the PPMP methods only", guard)
         if guard and solver["step2"] == "ipopt":
             raise ScenarioError(f"{path}.singularity_guard", "needs solver.step2: newton", guard)
@@ -393,10 +405,11 @@ def from_dict(raw, base_dir=".") -> Scenario:
         manipulator=ManipulatorSpec(**{k: tuple(v) if isinstance(v, list) else v for k, v in manip.items()}),
         trajectory=trajectory, wrench=wrench, cases=tuple(cases), solver=solver, base_dir=str(base_dir))
     try:
-        tr = sc.build_trajectory()
+        with np.errstate(all="ignore"):  # an overflowing trajectory is reported below, in one line
+            tr = sc.build_trajectory()
     except (OSError, ValueError) as exc:
         raise ScenarioError("trajectory.path", f"cannot read waypoints ({exc})", trajectory.get("path")) from None
-    if tr.n_poses < 2 or not np.all(np.isfinite(tr.P)) or not np.all(tr.dt > 0):
+    if tr.n_poses < 2 or not np.all(np.isfinite(tr.P)) or not np.all(np.isfinite(tr.t)) or not np.all(tr.dt > 0):
         raise ScenarioError("trajectory", "must have at least 2 distinct, finite, successive poses",
                             trajectory["kind"])
     _check_reachable(sc, tr)
@@ -419,4 +432,6 @@ def load(path) -> Scenario:
         where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
         problem = getattr(exc, "problem", None) or "cannot parse"
         raise ScenarioError("scenario", f"invalid YAML{where}: {problem}", str(path)) from None
+    except ValueError as exc:  # not a YAMLError: e.g. an integer over Python's 4,300-digit limit
+        raise ScenarioError("scenario", f"invalid YAML: {exc}", str(path)) from None
     return from_dict(raw, base_dir=p.parent)

@@ -119,10 +119,10 @@ def test_printed_starts_reproduce_table1_full_trajectory(fixed):
 
 @pytest.fixture(scope="module")
 def table1_run(tmp_path_factory):
-    """The seed scenario's PPMP cases, run through the command line (about 3 minutes)."""
+    """The seed scenario, every case, run through the command line as a user would (several minutes)."""
     out = tmp_path_factory.mktemp("table1") / "results"
-    p = run_cli("run", "configs/spiral.yaml", "--out", out, "--methods", "ppmp,ppmp-initial-pose,evaluate",
-                cwd=str(S.Path(__file__).resolve().parents[1]), timeout=900)
+    p = run_cli("run", "configs/spiral.yaml", "--out", out, cwd=str(S.Path(__file__).resolve().parents[1]),
+                timeout=1200)
     assert p.returncode == 0, p.stderr
     return out, p, {c["case"]: c for c in json.loads((out / "summary.json").read_text())["cases"]}
 
@@ -167,3 +167,21 @@ def test_table1_run_figures_recompute_from_csv_and_meet_constraints(table1_run):
         assert np.abs(v).max() <= 0.15 + 1e-6
         held = [int(f[0]) - 1 for f in c["fixed"]]
         assert np.ptp(rho[:, held], axis=0).max(initial=0) == 0.0
+
+
+@pytest.mark.slow
+def test_table1_run_global_every_combination(table1_run):
+    """global: ok, singularity-consistent, within every limit, no worse than a consistent PPMP."""
+    from test_global import _check_csv
+
+    out, _, cases = table1_run
+    for _, fixed, *_ in TABLE1[1:-1]:
+        tag = fixed_tag(fixed)
+        g, pp = cases[f"global_fixed-{tag}"], cases[f"ppmp_fixed-{tag}"]
+        assert g["status"] == "ok", (tag, g["status"], g["message"])
+        assert g["singularity_crossings"] == 0
+        _check_csv(g, out)
+        if pp["status"] == "ok" and pp["singularity_crossings"] == 0:
+            assert g["max_force_N"] <= pp["max_force_N"] + 1e-6, tag
+    assert cases["global_fixed-none"]["max_force_N"] <= 250.0  # the paper's PPMP: 315 N, crossing
+    assert "global: start (m)" in (out / "table1.md").read_text()

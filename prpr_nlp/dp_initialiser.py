@@ -1,0 +1,121 @@
+"""A global initialiser for the whole-trajectory NLP: dynamic programming on a grid.
+
+The base lengths ``rho1`` live on a grid of cell ``h`` over the stroke. A path
+visits one grid point per pose; a held base actuator never moves, a free one moves
+at most ``w_k = round(v dt_k / h)`` cells per step (the velocity limit, rounded to
+the grid). The path's cost is the largest ``|tau|`` over its poses, and a grid point
+is allowed at pose ``k`` only if its distal lengths are within the stroke and
+``s det(J2) >= margin`` for the chosen sign ``s``: every path is
+singularity-consistent by construction.
+
+For this min-max cost Bellman's recursion is
+
+    V_0(x) = c_0(x),    V_k(x) = max(c_k(x), min_{|x' - x| <= w_k} V_{k-1}(x')),
+
+and the inner minimum over a box is separable: a sliding minimum along each axis
+in turn. The optimal path is recovered backwards from ``argmin V_{N-1}``. The
+grid and the rounding of the velocity limit make it approximate; the NLP refines it.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+from .dokr import free_indices
+from .model import Model
+
+
+def cost_function(model: Model, stroke) -> ca.Function:
+    """``(rho1, P, phi, F) -> (c, det)``: the largest |tau| (+inf where a distal length
+    leaves the stroke) and det(J2)."""
+    rho1, P, phi, F = ca.SX.sym("rho1", 3), ca.SX.sym("P", 2), ca.SX.sym("phi"), ca.SX.sym("F", 3)
+    ex = model.expressions(P, phi, rho1, F)
+    lo, hi = stroke
+    ok = ca.logic_and(ca.mmin(ex["rho2"]) >= lo, ca.mmax(ex["rho2"]) <= hi)
+    c = ca.mmax(ca.fabs(ca.vertcat(ex["tau1"], ex["tau2"])))
+    return ca.Function("dp_cost", [rho1, P, phi, F], [ca.if_else(ok, c, ca.inf), ex["det_J2"]])
+
+
+def _sliding_min(V: np.ndarray, axis: int, w: int) -> np.ndarray:
+    if w <= 0:
+        return V
+    out = V.copy()
+    n = V.shape[axis]
+    for d in range(1, min(w, n - 1) + 1):
+        lo = [slice(None)] * 3
+        hi = [slice(None)] * 3
+        lo[axis], hi[axis] = slice(0, n - d), slice(d, n)
+        np.minimum(out[tuple(lo)], V[tuple(hi)], out=out[tuple(lo)])
+        np.minimum(out[tuple(hi)], V[tuple(lo)], out=out[tuple(hi)])
+    return out
+
+
+def dp_paths(model: Model, tr, F, fixed, stroke, max_speed: float, cell: float, margin: float,
+             threads: int = 1):
+    """The min-max path on the grid for each sign of det(J2).
+
+    Returns ``{sign: (rho1 (N, 3), value)}`` for the signs (+1, -1) that have an
+    allowed path.
+    """
+    lo, hi = stroke
+    n_g = max(2, int(round((hi - lo) / cell)) + 1)
+    g = np.linspace(lo, hi, n_g)
+    h = g[1] - g[0]
+    grid = np.array(np.meshgrid(g, g, g, indexing="ij")).reshape(3, -1)
+    n_s = grid.shape[1]
+    f = cost_function(model, stroke)
+    cost = f.map(n_s, "thread", threads) if threads > 1 else f.map(n_s)
+    free = free_indices(fixed)
+    N = tr.n_poses
+    shape = (n_g, n_g, n_g)
+    V = {s: np.empty((N, *shape)) for s in (1.0, -1.0)}
+    window = [0] + [int(round(max_speed * dt / h)) for dt in tr.dt]
+    for k in range(N):
+        c, det = (np.asarray(a).reshape(shape) for a in cost(
+            grid, np.repeat(tr.P[k][:, None], n_s, 1), tr.phi[k], np.repeat(F[k][:, None], n_s, 1)))
+        for s, Vs in V.items():
+            ck = np.where(s * det >= margin, c, np.inf)
+            if k == 0:
+                Vs[0] = ck
+                continue
+            M = Vs[k - 1]
+            for ax in free:
+                M = _sliding_min(M, ax, window[k])
+            Vs[k] = np.maximum(ck, M)
+    out = {}
+    for s, Vs in V.items():
+        value = float(Vs[-1].min())
+        if np.isfinite(value):
+            out[s] = (g[_backtrack(Vs, window, free)], value)
+    return out
+
+
+def _backtrack(V: np.ndarray, window, free) -> np.ndarray:
+    """Grid indices of an optimal path: from the best end point, the best predecessor
+    within the window; ties go to the nearest, so the path does not wander where the
+    cost is flat."""
+    N, n_g = V.shape[0], V.shape[1]
+    idx = np.zeros((N, 3), dtype=int)
+    idx[-1] = np.unravel_index(int(np.argmin(V[-1])), V[-1].shape)
+    for k in range(N - 1, 0, -1):
+        w = window[k]
+        ranges = [np.arange(max(0, idx[k, a] - w), min(n_g, idx[k, a] + w + 1)) if a in free
+                  else np.array([idx[k, a]]) for a in range(3)]
+        sub = V[k - 1][np.ix_(*ranges)]
+        dist = sum(np.abs(r - idx[k, a]).reshape([-1 if b == a else 1 for b in range(3)])
+                   for a, r in enumerate(ranges))
+        j = np.unravel_index(int(np.argmin(sub + 1e-9 * dist)), sub.shape)
+        idx[k - 1] = [ranges[a][j[a]] for a in range(3)]
+    return idx
+
+
+def within_speed_limit(rho1: np.ndarray, dt: np.ndarray, max_speed: float, fixed) -> np.ndarray:
+    """Follow a grid path as closely as the base speed limit allows (the grid rounds
+    the limit up): each free base length moves toward the path by at most v dt."""
+    out = np.array(rho1, float)
+    for i in free_indices(fixed):
+        for k in range(1, out.shape[0]):
+            r = max_speed * dt[k - 1]
+            out[k, i] = min(max(rho1[k, i], out[k - 1, i] - r), out[k - 1, i] + r)
+    return out

@@ -1,0 +1,144 @@
+"""Method ``global``: initialise, solve the whole-trajectory NLP, keep the best, then stage 2.
+
+The NLP has many local optima (from a constant start of 0.15 m IPOPT ends near
+2,400 N). So it is started from singularity-consistent trajectories found
+globally, and warm-started so that IPOPT refines them instead of wandering off:
+
+1. the dynamic programme of :mod:`prpr_nlp.dp_initialiser`, for each sign of det(J2);
+2. PPMP passes: step 2 from the DP's pose-0 configuration and from [16]'s start,
+   with and without the singularity guard, and the full PPMP (step 1) of the
+   same combination, with and without the guard.
+
+Every start that meets the strokes, the velocity limits (to 1e-6) and keeps one
+sign of det(J2) is itself a candidate; every IPOPT solution too, after the same
+check through the model. The best candidate is kept, so the result is never
+worse than the best feasible, consistent start. Stage 2 then minimises the
+energy with the max force held within ``force_slack`` of it.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+
+import numpy as np
+
+from . import ppmp
+from .dp_initialiser import dp_paths, within_speed_limit
+from .results import Solution, energy, feasibility_violation, max_force, pose_table, singularity_crossings
+from .whole_trajectory import WholeTrajectoryNLP
+
+
+#: Starts refined by IPOPT: the best, and the next ones whose own max force is within this factor of it.
+REFINE_WITHIN = 1.2
+
+
+def _check(model, tr, F, rho1, scenario, margin: float):
+    """(max force, energy-free verdict) of a candidate, through the model: None if it
+    breaks a stroke or a speed limit by more than 1e-6 or changes the sign of det(J2)."""
+    steps = pose_table(model, tr, F, rho1)
+    if not np.all(np.isfinite(steps["det_J2"])):
+        return None
+    man = scenario.manipulator
+    if feasibility_violation(steps, tr, man.stroke_m, man.max_speed_m_s, model.manipulator) is not None:
+        return None
+    if singularity_crossings(steps["det_J2"]) or np.min(np.abs(steps["det_J2"])) < 0.5 * margin:
+        return None
+    return max_force(steps), float(np.sign(steps["det_J2"][0]))
+
+
+def _starts(scenario, case, model, tr, F, stats):
+    """Candidate starts: (label, rho1 (N, 3), sign of det(J2) to keep)."""
+    s = scenario.solver
+    threads = s["threads"] or (os.cpu_count() or 1)
+    margin = s["guard_margin"]
+    t0 = time.perf_counter()
+    out = []
+    dp = dp_paths(model, tr, F, case.fixed, scenario.manipulator.stroke_m, scenario.manipulator.max_speed_m_s,
+                  s["dp_grid_m"], margin, threads)
+    stats["dp_s"] = time.perf_counter() - t0
+    stats["dp_N"] = {("+" if sg > 0 else "-"): v for sg, (_, v) in dp.items()}
+    for sg, (rho1, _) in sorted(dp.items(), key=lambda kv: kv[1][1]):
+        out.append((f"dp{'+' if sg > 0 else '-'}", within_speed_limit(rho1, tr.dt, scenario.manipulator.max_speed_m_s,
+                                                                       case.fixed), sg))
+    solver = ppmp.CACHE.get(model, case.fixed, scenario)
+    pose0 = [(f"dp{'+' if sg > 0 else '-'}", rho1[0]) for sg, (rho1, _) in dp.items()]
+    pose0.append(("initial-pose", ppmp.initial_pose_start(model, tr, F, scenario, {})))
+    if s["global_ppmp_step1"]:
+        for guard in (False, True):
+            pose0.append((f"step1{'-guard' if guard else ''}",
+                          ppmp.step1_initial(solver, model, tr, F, scenario, case, guard, {})))
+    for label, x0 in pose0:
+        for guard in (False, True):
+            sol = ppmp.pass_solution(solver, model, tr, F, x0, guard, {})
+            if sol.status != "ok":
+                continue
+            det = model.evaluate(tr.P, tr.phi, sol.rho1, F)["det_J2"]
+            # A pass that jumps a singularity is no start for an NLP that forbids the
+            # jump: IPOPT would spend its budget restoring the sign (seen: 140 s).
+            if singularity_crossings(det) == 0:
+                out.append((f"ppmp[{label}{', guard' if guard else ''}]", sol.rho1, float(np.sign(det[0]))))
+    stats["initialiser_s"] = time.perf_counter() - t0
+    return out
+
+
+def run_global(scenario, case, model, tr, F) -> Solution:
+    s = scenario.solver
+    margin = s["guard_margin"]
+    stats = {"dokr": 3 - len(case.fixed), "formulation": s["formulation"]}
+    starts = _starts(scenario, case, model, tr, F, stats)
+    nlp = WholeTrajectoryNLP(model, case.fixed, tr, F, scenario.manipulator.stroke_m,
+                             scenario.manipulator.max_speed_m_s, margin, s["formulation"], s["second_stage"],
+                             {"ipopt.max_iter": s["ipopt_max_iter"], "ipopt.max_wall_time": s["ipopt_max_wall_s"]})
+    # Every feasible, consistent start is a candidate; the best few are refined by IPOPT.
+    scored, candidates = [], []
+    for label, rho1, sg in starts:
+        chk = _check(model, tr, F, rho1, scenario, margin)
+        if chk:
+            candidates.append((chk[0], label, rho1, chk[1]))
+        # rank by the start's own largest force, feasible or not: the DP's grid path is
+        # often a little off the speed limit yet the best place to start
+        scored.append((chk[0] if chk else max_force(pose_table(model, tr, F, rho1)), label, rho1, sg))
+    scored.sort(key=lambda r: r[0])
+    tried, any_success = [], False
+    best_score = scored[0][0] if scored else np.inf
+    for score, label, rho1, sg in scored[: s["global_refine"]]:
+        if score > REFINE_WITHIN * best_score:
+            break  # far worse than the best start: its IPOPT solve rarely pays (often 30 s for nothing)
+        r, _, st = nlp.solve(rho1, sg, stage=0, warm=True)
+        res = _check(model, tr, F, r, scenario, margin)
+        any_success |= st["success"]
+        tried.append({"start": label, "start_N": score, "ipopt": st["return_status"],
+                      "iterations": st["iterations"], "solve_s": st["solve_s"],
+                      "result_N": None if res is None else res[0]})
+        if res:
+            candidates.append((res[0], f"ipopt[{label}]", r, res[1]))
+    stats.update(build_s=nlp.build_s, starts=tried, n_variables=nlp.n_w, n_constraints=nlp.n_g)
+    if not candidates:
+        last = tried[-1]["ipopt"] if tried else "no start"
+        return Solution(rho1=np.zeros((0, 3)), status=f"failed: {last}",
+                        message="no feasible, singularity-consistent start or IPOPT solution", stats=stats)
+    force, label, rho1, sg = min(candidates, key=lambda c: c[0])
+    stats.update(stage1_N=force, stage1_from=label, det_sign=int(sg),
+                 stage1_energy_J=energy(pose_table(model, tr, F, rho1)))
+    status = "ok" if any_success else f"ipopt failed: {tried[-1]['ipopt'] if tried else 'not run'}"
+    message = f"best of {len(tried)} IPOPT solves and {len(starts)} starts: {label}" + (
+        "" if any_success else " (a start: IPOPT did not converge from any)")
+    if s["second_stage"] != "none":
+        # Stage 2 refines a verified optimum within an iteration budget: its last iterate
+        # is kept if it passes the same checks and keeps the force within the cap.
+        cap = force * (1 + s["force_slack"])
+        r2, _, st2 = nlp.solve(rho1, sg, stage=1, t_cap=cap, warm=True, max_iter=s["stage2_max_iter"])
+        res2 = _check(model, tr, F, r2, scenario, margin)
+        e2 = None if res2 is None else energy(pose_table(model, tr, F, r2))
+        keep = res2 is not None and res2[0] <= cap + 1e-6
+        stats["stage2"] = {"objective": s["second_stage"], "ipopt": st2["return_status"],
+                           "iterations": st2["iterations"], "solve_s": st2["solve_s"],
+                           "N": None if res2 is None else res2[0], "energy_J": e2, "kept": keep}
+        if keep:
+            rho1 = r2
+        message += (f"; stage 2 ({s['second_stage']}, IPOPT {st2['return_status']} after {st2['iterations']} "
+                    f"iterations) {'kept' if keep else 'not kept: infeasible or above the force cap'}")
+    stats["final_solve_s"] = next((x["solve_s"] for x in tried if f"ipopt[{x['start']}]" == label), 0.0)
+    return Solution(rho1=rho1, status=status, message=message, stats=stats)
+

@@ -1,0 +1,201 @@
+"""The whole-trajectory NLP (method ``global``): every pose in one IPOPT problem.
+
+Written in CasADi's Opti style; ``docs/formulation.md`` writes it out line by line.
+
+Decision variables, for a combination with free base joints ``F`` and held ``H``:
+
+* ``X``  (|F| x N): the free base lengths ``rho_i1(k)`` at every pose;
+* ``h``  (|H|):     the held base lengths, shared by every pose;
+* ``t``:            the epigraph variable of the max-force objective;
+* ``T2`` (3 x N):   the distal forces ``tau_i2(k)``, lifted formulation only.
+
+Stage 1 minimises ``t`` subject to ``-t <= tau_j(k) <= t`` (six actuators, every
+pose), the strokes, the velocity limits as finite differences, ``s det(J2(k)) >=
+margin`` at every pose (the sign ``s`` is a parameter; both are tried), and, when
+lifted, ``J2^T(k) tau2(k) = F(k)``. Stage 2 keeps ``t <= (1 + slack) t*`` and
+minimises the energy (or ``sum tau^T tau``).
+
+The per-pose kinematics and statics come from :meth:`Model.expressions`, wrapped
+in a CasADi function and ``map``-ped over the poses: one symbolic pose, N calls.
+"""
+
+from __future__ import annotations
+
+import time
+
+import casadi as ca
+import numpy as np
+
+from .dokr import free_indices, held_indices
+from .model import Model
+
+
+def pose_function(model: Model, lifted: bool) -> ca.Function:
+    """One pose: ``(rho1, P, phi, F[, tau2]) -> (rho2, tau, det[, residual])``.
+
+    ``tau`` stacks ``tau1`` (Eq. 4) and ``tau2``: from Eq. (5) when condensed, the
+    variable itself when lifted, with the residual ``J2^T tau2 - F`` of Eq. (2).
+    """
+    rho1, P, phi, F = ca.SX.sym("rho1", 3), ca.SX.sym("P", 2), ca.SX.sym("phi"), ca.SX.sym("F", 3)
+    ex = model.expressions(P, phi, rho1, F)
+    if not lifted:
+        return ca.Function("pose_condensed", [rho1, P, phi, F],
+                           [ex["rho2"], ca.vertcat(ex["tau1"], ex["tau2"]), ex["det_J2"]])
+    tau2 = ca.SX.sym("tau2", 3)
+    return ca.Function("pose_lifted", [rho1, P, phi, F, tau2],
+                       [ex["rho2"], ca.vertcat(ex["a_diag"] * tau2, tau2), ex["det_J2"],
+                        ca.mtimes(ex["J2T"], tau2) - F])
+
+
+#: Smoothing of |work| in the energy objective (J per actuator and step).
+ENERGY_EPS_J = 1e-2
+
+IPOPT_DEFAULTS = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-8,
+                  "ipopt.mu_strategy": "adaptive", "expand": True,
+                  # a larger first MUMPS workspace: reallocating it mid-solve cost tens of seconds
+                  "ipopt.mumps_mem_percent": 5000}
+#: Warm start: a small barrier parameter and bound push, so that IPOPT stays near the
+#: given point instead of first walking to the analytic centre and losing the basin.
+IPOPT_WARM = {"ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-5, "ipopt.warm_start_bound_push": 1e-6,
+              "ipopt.warm_start_slack_bound_push": 1e-6, "ipopt.warm_start_mult_bound_push": 1e-6,
+              "ipopt.bound_push": 1e-6, "ipopt.bound_frac": 1e-6, "ipopt.slack_bound_push": 1e-6,
+              "ipopt.slack_bound_frac": 1e-6}
+
+
+class _Constraints:
+    """Named groups of constraints ``lb <= g <= ub``, stacked into the NLP's ``g``."""
+
+    def __init__(self):
+        self.groups = []
+
+    def add(self, name, g, lb, ub):
+        g = ca.vec(g)
+        n = g.shape[0]
+        self.groups.append((name, g, np.broadcast_to(np.asarray(lb, float).ravel(order="F"), (n,)) if np.size(lb) > 1
+                            else np.full(n, float(lb)),
+                            np.broadcast_to(np.asarray(ub, float).ravel(order="F"), (n,)) if np.size(ub) > 1
+                            else np.full(n, float(ub))))
+
+    def stacked(self):
+        return (ca.vertcat(*[g for _, g, _, _ in self.groups]), np.concatenate([lb for *_, lb, _ in self.groups]),
+                np.concatenate([ub for *_, ub in self.groups]))
+
+
+class WholeTrajectoryNLP:
+    """The NLP of one DOKR combination over one trajectory, built once, solved from many starts.
+
+    The decision vector is ``w = [vec(X); h; t; vec(T2)]`` (``T2`` when lifted); the
+    parameters are ``[s, stage, t_cap]``.
+    """
+
+    def __init__(self, model: Model, fixed, tr, F, stroke, max_speed: float, margin: float,
+                 formulation: str = "condensed", second_stage: str = "energy", ipopt_options: dict | None = None):
+        t0 = time.perf_counter()
+        self.model, self.fixed, self.tr, self.F = model, tuple(fixed), tr, np.asarray(F)
+        self.free, self.held = free_indices(fixed), held_indices(fixed)
+        self.lifted = formulation == "lifted"
+        self.second_stage = second_stage
+        self.ipopt_options = dict(ipopt_options or {})
+        N, nf, nh = tr.n_poses, len(self.free), len(self.held)
+        lo, hi = stroke
+        X, h, t = ca.MX.sym("X", nf, N), ca.MX.sym("h", nh), ca.MX.sym("t")
+        sign, stage, t_cap = ca.MX.sym("s"), ca.MX.sym("stage"), ca.MX.sym("t_cap")
+        rows = [X[self.free.index(i), :] if i in self.free else ca.repmat(h[self.held.index(i)], 1, N)
+                for i in range(3)]
+        rho1 = ca.vertcat(*rows)  # 3 x N: the held rows repeat the shared variables
+        fn = pose_function(model, self.lifted).map(N)
+        args = [rho1, ca.DM(tr.P.T), ca.DM(tr.phi[None, :]), ca.DM(self.F.T)]
+        c = _Constraints()
+        blocks = [ca.vec(X), h, t]
+        lbw = [np.full(nf * N, lo), np.full(nh, lo), [0.0]]  # strokes of the base joints (Eq. 8) as bounds
+        ubw = [np.full(nf * N, hi), np.full(nh, hi), [np.inf]]
+        if self.lifted:
+            T2 = ca.MX.sym("T2", 3, N)
+            rho2, tau, det, residual = fn(*args, T2)
+            c.add("statics J2^T tau2 = F (Eq. 2)", residual, 0, 0)
+            blocks.append(ca.vec(T2))
+            lbw.append(np.full(3 * N, -np.inf))
+            ubw.append(np.full(3 * N, np.inf))
+        else:
+            rho2, tau, det = fn(*args)
+        c.add("epigraph tau <= t", ca.vec(tau) - t, -np.inf, 0)
+        c.add("epigraph -tau <= t", ca.vec(-tau) - t, -np.inf, 0)
+        c.add("distal strokes (Eq. 8)", rho2, lo, hi)
+        reach = max_speed * tr.dt
+        if nf:
+            c.add("base velocities (Eq. 9)", X[:, 1:] - X[:, :-1], -np.tile(reach, (nf, 1)), np.tile(reach, (nf, 1)))
+        c.add("distal velocities (Eq. 9)", rho2[:, 1:] - rho2[:, :-1], -np.tile(reach, (3, 1)), np.tile(reach, (3, 1)))
+        c.add("singularity s det(J2) >= margin", sign * det - margin, 0, np.inf)
+        c.add("stage 2: t <= t_cap", t - t_cap, -np.inf, 0)
+        rho = ca.vertcat(rho1, rho2)
+        if second_stage == "energy":
+            # sum |tau_j(k) (rho_j(k+1) - rho_j(k))|, the absolute value smoothed as
+            # sqrt(w^2 + eps^2) - eps: slack variables E >= +-w would be exact but add
+            # 6(N-1) variables and 12(N-1) constraints, and made IPOPT 50 times slower here.
+            work = tau[:, :-1] * (rho[:, 1:] - rho[:, :-1])
+            stage2 = ca.sum1(ca.sum2(ca.sqrt(work ** 2 + ENERGY_EPS_J ** 2) - ENERGY_EPS_J))
+        elif second_stage == "tau2":
+            stage2 = ca.sumsqr(tau) / N
+        else:
+            stage2 = 0
+        g, self.lbg, self.ubg = c.stacked()
+        self.constraint_groups = [(name, int(gg.shape[0])) for name, gg, _, _ in c.groups]
+        w = ca.vertcat(*blocks)
+        self.lbw, self.ubw = np.concatenate(lbw), np.concatenate(ubw)
+        # One NLP, two objectives switched by a parameter, so that it is built once.
+        f = (1 - stage) * t + stage * stage2
+        self.nlp = {"x": w, "p": ca.vertcat(sign, stage, t_cap), "f": f, "g": g}
+        self._solvers = {}
+        self._n = (nf, nh, N)
+        self.n_w, self.n_g = int(w.shape[0]), int(g.shape[0])
+        self.build_s = time.perf_counter() - t0
+
+    def solver(self, warm: bool, max_iter: int | None = None) -> ca.Function:
+        """The IPOPT ``nlpsol``, created once per option set and reused for every start."""
+        key = (warm, max_iter)
+        if key not in self._solvers:
+            t0 = time.perf_counter()
+            opts = {**IPOPT_DEFAULTS, **(IPOPT_WARM if warm else {}), **self.ipopt_options}
+            if max_iter is not None:
+                opts["ipopt.max_iter"] = max_iter
+            self._solvers[key] = ca.nlpsol("global_warm" if warm else "global", "ipopt", self.nlp, opts)
+            self.build_s += time.perf_counter() - t0
+        return self._solvers[key]
+
+    def start_vector(self, rho1) -> np.ndarray:
+        """The decision vector at base lengths ``rho1`` (N, 3): t, T2 and E from the model."""
+        nf, nh, N = self._n
+        rho1 = np.asarray(rho1, float)
+        ev = self.model.evaluate(self.tr.P, self.tr.phi, rho1, self.F)
+        tau = np.hstack([ev["tau1"], ev["tau2"]])
+        parts = [rho1[:, self.free].T.ravel(order="F"), rho1[0, self.held], [np.abs(tau).max()]]
+        if self.lifted:
+            parts.append(ev["tau2"].ravel())
+        return np.concatenate(parts)
+
+    def rho1_of(self, w) -> np.ndarray:
+        nf, nh, N = self._n
+        w = np.asarray(w).ravel()
+        rho1 = np.zeros((N, 3))
+        if nf:
+            rho1[:, self.free] = w[: nf * N].reshape(N, nf)
+        if nh:
+            rho1[:, self.held] = w[nf * N: nf * N + nh][None, :]
+        return rho1
+
+    def solve(self, rho1_start, sign: float, stage: int = 0, t_cap: float = 1e9, warm: bool = False,
+              max_iter: int | None = None):
+        """Solve from a start; returns ``(rho1 (N, 3), t, stats)``. ``stats['success']``
+        is IPOPT's verdict; the last iterate is returned even when IPOPT failed, so that
+        the caller can check it and keep the best feasible one."""
+        solver = self.solver(warm, max_iter)
+        nf, nh, N = self._n
+        t0 = time.perf_counter()
+        sol = solver(x0=self.start_vector(rho1_start), p=[sign, stage, t_cap], lbx=self.lbw, ubx=self.ubw,
+                     lbg=self.lbg, ubg=self.ubg)
+        wall = time.perf_counter() - t0
+        st = solver.stats()
+        w = np.asarray(sol["x"]).ravel()
+        stats = {"success": bool(st.get("success", False)), "return_status": st.get("return_status", ""),
+                 "iterations": int(st.get("iter_count", 0)), "solve_s": wall}
+        return self.rho1_of(w), float(w[nf * N + nh]), stats

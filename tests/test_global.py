@@ -1,0 +1,83 @@
+"""The whole-trajectory NLP (method global): constraints, singularity consistency, formulations."""
+
+import json
+
+import numpy as np
+import pytest
+
+from conftest import run_cli, spiral_dict, write_yaml
+from prpr_nlp import scenario as S
+from prpr_nlp.dp_initialiser import dp_paths, within_speed_limit
+from prpr_nlp.model import Model
+from prpr_nlp.results import max_force, pose_table, read_steps_csv, singularity_crossings
+from prpr_nlp.whole_trajectory import WholeTrajectoryNLP
+
+
+def _short(poses=101):
+    d = spiral_dict(poses)
+    d["trajectory"]["beta_end_deg"] = (poses - 1) * 360 / 800  # the first poses of the seed spiral
+    return d
+
+
+def _check_csv(c, out, stroke=(0.01, 0.29), vmax=0.15):
+    s = read_steps_csv(out / c["steps_csv"])
+    rho = np.column_stack([s[f"rho{i}{j}_m"] for j in (1, 2) for i in (1, 2, 3)])
+    tau = np.column_stack([s[f"tau{i}{j}_N"] for j in (1, 2) for i in (1, 2, 3)])
+    assert rho.min() >= stroke[0] - 1e-6 and rho.max() <= stroke[1] + 1e-6
+    v = np.diff(rho, axis=0) / np.diff(s["t_s"])[:, None]
+    assert np.abs(v).max() <= vmax + 1e-6
+    assert len(set(np.sign(s["det_J2"]))) == 1
+    held = [int(f[0]) - 1 for f in c["fixed"]]
+    assert np.ptp(rho[:, held], axis=0).max(initial=0) == 0.0
+    assert c["max_force_N"] == pytest.approx(np.abs(tau).max(), rel=1e-12)
+    return s
+
+
+@pytest.mark.parametrize("formulation", ["condensed", "lifted"])
+def test_global_short_trajectory_beats_or_matches_ppmp(tmp_path, formulation):
+    d = _short()
+    d["cases"] = [{"method": "global", "fixed": ["31"]}, {"method": "ppmp", "fixed": ["31"], "initial": "given",
+                                                          "initial_rho1_m": [0.019, 0.182, 0.290]}]
+    d["solver"].update(formulation=formulation, stage2_max_iter=50)
+    out = tmp_path / "out"
+    p = run_cli("run", write_yaml(tmp_path / "s.yaml", d), "--out", out, "--quiet")
+    assert p.returncode == 0, p.stderr
+    g, pp = json.loads((out / "summary.json").read_text())["cases"]
+    assert g["status"] == "ok" and g["singularity_crossings"] == 0
+    _check_csv(g, out)
+    if pp["singularity_crossings"] == 0 and pp["status"] == "ok":
+        assert g["max_force_N"] <= pp["max_force_N"] + 1e-6
+    st = g["stats"]
+    assert st["formulation"] == formulation and st["build_s"] > 0 and st["starts"]
+
+
+def test_dp_paths_are_singularity_consistent_and_track_the_grid():
+    sc = S.from_dict(_short(61) | {"cases": [{"method": "global"}]})
+    tr = sc.build_trajectory()
+    F = sc.build_wrench(tr)
+    model = Model(sc.manipulator.geometry)
+    paths = dp_paths(model, tr, F, (), (0.01, 0.29), 0.15, 0.02, 0.002)
+    assert paths
+    for sign, (rho1, value) in paths.items():
+        steps = pose_table(model, tr, F, rho1)
+        assert np.all(sign * steps["det_J2"] >= 0.002)
+        assert max_force(steps) == pytest.approx(value, rel=1e-9)  # the DP's value is the path's max force
+        fixed = within_speed_limit(rho1, tr.dt, 0.15, ())
+        assert np.all(np.abs(np.diff(fixed, axis=0)) <= 0.15 * tr.dt[:, None] + 1e-12)
+
+
+def test_nlp_never_returns_worse_than_a_feasible_start():
+    """Started at a feasible, consistent trajectory, stage 1 ends no higher."""
+    sc = S.from_dict(_short(41) | {"cases": [{"method": "global"}]})
+    tr = sc.build_trajectory()
+    F = sc.build_wrench(tr)
+    model = Model(sc.manipulator.geometry)
+    start = np.full((tr.n_poses, 3), 0.29)
+    start_N = max_force(pose_table(model, tr, F, start))
+    sign = float(np.sign(pose_table(model, tr, F, start)["det_J2"][0]))
+    nlp = WholeTrajectoryNLP(model, (), tr, F, (0.01, 0.29), 0.15, 0.002, "condensed", "none")
+    rho1, t, st = nlp.solve(start, sign, warm=True)
+    steps = pose_table(model, tr, F, rho1)
+    assert st["success"] and singularity_crossings(steps["det_J2"]) == 0
+    assert max_force(steps) <= start_N + 1e-6
+    assert t == pytest.approx(max_force(steps), rel=1e-6)
