@@ -98,13 +98,19 @@ def run_global(scenario, case, model, tr, F) -> Solution:
             candidates.append((chk[0], label, rho1, chk[1]))
         # rank by the start's own largest force, feasible or not: the DP's grid path is
         # often a little off the speed limit yet the best place to start
-        scored.append((chk[0] if chk else max_force(pose_table(model, tr, F, rho1)), label, rho1, sg))
-    scored.sort(key=lambda r: r[0])
+        scored.append((chk[0] if chk else max_force(pose_table(model, tr, F, rho1)),
+                       (chk is None, label.startswith("dp")), label, rho1, sg))
+    # ties: feasible starts first, then PPMP passes before grid paths (exactly within every
+    # limit, IPOPT takes them in a few iterations; a tied grid path once cost 140 s)
+    scored.sort(key=lambda r: r[:2])
+    scored = [(sc_, label, rho1, sg) for sc_, _, label, rho1, sg in scored]
     tried, any_success = [], False
     best_score = scored[0][0] if scored else np.inf
     for score, label, rho1, sg in scored[: s["global_refine"]]:
         if score > REFINE_WITHIN * best_score:
             break  # far worse than the best start: its IPOPT solve rarely pays (often 30 s for nothing)
+        if any_success and candidates and score >= min(c[0] for c in candidates) - 1e-9:
+            break  # no better than a verified solution already in hand (a solve from it cost 140 s once)
         r, _, st = nlp.solve(rho1, sg, stage=0, warm=True)
         res = _check(model, tr, F, r, scenario, margin)
         any_success |= st["success"]

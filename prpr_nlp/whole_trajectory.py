@@ -97,7 +97,7 @@ class WholeTrajectoryNLP:
         self.second_stage = second_stage
         self.ipopt_options = dict(ipopt_options or {})
         N, nf, nh = tr.n_poses, len(self.free), len(self.held)
-        lo, hi = stroke
+        lo, hi = self.stroke = stroke
         X, h, t = ca.MX.sym("X", nf, N), ca.MX.sym("h", nh), ca.MX.sym("t")
         sign, stage, t_cap = ca.MX.sym("s"), ca.MX.sym("stage"), ca.MX.sym("t_cap")
         rows = [X[self.free.index(i), :] if i in self.free else ca.repmat(h[self.held.index(i)], 1, N)
