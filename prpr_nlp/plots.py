@@ -30,6 +30,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 from matplotlib import animation  # noqa: E402
+from matplotlib.axes import Axes  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 import numpy as np  # noqa: E402
 
@@ -235,37 +236,34 @@ def accelerations(steps: dict) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     return steps["t_s"][1:-1], {c: np.diff(x) / dtm for c, x in v.items()}
 
 
-def velocities_figure(steps: dict, case: dict, scenario: dict) -> Figure:
+def _series_figure(steps: dict, case: dict, times, series: dict, ylabel: str, title: str) -> tuple[Figure, Axes]:
+    """The per-actuator curves of a derived series (velocities, accelerations), crossings marked."""
     fig, ax = plt.subplots(figsize=(9, 5))
-    tm, v = velocities(steps)
-    t = steps["t_s"]
     for i, j in _actuators_of(case):
         col = f"rho{i}{j}_m"
-        ax.plot(tm, v[col], label=_actuator_label(case, i, j), gid=col, **_style(i, j))
+        ax.plot(times, series[col], label=_actuator_label(case, i, j), gid=col, **_style(i, j))
+    _mark_crossings(ax, steps, _step_mid(steps["t_s"]))
+    ax.set_xlabel("time t (s)")
+    ax.set_ylabel(ylabel)
+    ax.set_title(_case_title(case, title))
+    return fig, ax
+
+
+def velocities_figure(steps: dict, case: dict, scenario: dict) -> Figure:
+    fig, ax = _series_figure(steps, case, *velocities(steps), r"actuator velocity $\dot\rho$ (m/s)",
+                             "Actuator velocities")
     vmax = float(scenario["manipulator"]["max_speed_m_s"])
     for n, s in enumerate((-vmax, vmax)):
         ax.axhline(s, color="black", linewidth=1.2, linestyle="-.", label="speed limits" if n == 0 else None,
                    gid=f"speed_{'min' if n == 0 else 'max'}")
-    _mark_crossings(ax, steps, _step_mid(t))
-    ax.set_xlabel("time t (s)")
-    ax.set_ylabel(r"actuator velocity $\dot\rho$ (m/s)")
-    ax.set_title(_case_title(case, "Actuator velocities"))
     _finish(ax, fig)
     return fig
 
 
 def accelerations_figure(steps: dict, case: dict, scenario: dict) -> Figure:
-    fig, ax = plt.subplots(figsize=(9, 5))
-    ta, a = accelerations(steps)
-    t = steps["t_s"]
-    for i, j in _actuators_of(case):
-        col = f"rho{i}{j}_m"
-        ax.plot(ta, a[col], label=_actuator_label(case, i, j), gid=col, **_style(i, j))
-    _mark_crossings(ax, steps, _step_mid(t))
+    fig, ax = _series_figure(steps, case, *accelerations(steps), r"actuator acceleration $\ddot\rho$ (m/s$^2$)",
+                             "Actuator accelerations")
     ax.axhline(0.0, color="black", linewidth=0.6)
-    ax.set_xlabel("time t (s)")
-    ax.set_ylabel(r"actuator acceleration $\ddot\rho$ (m/s$^2$)")
-    ax.set_title(_case_title(case, "Actuator accelerations"))
     _finish(ax, fig)
     return fig
 

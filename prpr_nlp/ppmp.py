@@ -41,6 +41,13 @@ class Step2Cache:
     def __init__(self):
         self._solvers = {}
 
+    def newton(self, model, fixed, settings: StepSettings) -> Step2:
+        """The projected-Newton step 2 of a combination, whatever ``solver.step2`` says."""
+        key = (id(model), tuple(fixed), "newton", settings)
+        if key not in self._solvers:
+            self._solvers[key] = Step2(model, fixed, settings)
+        return self._solvers[key]
+
     def get(self, model, fixed, scenario):
         kind = scenario.solver["step2"]
         key = (id(model), tuple(fixed), kind, step_settings(scenario))
@@ -172,7 +179,7 @@ def initial_pose_start(model, tr, F, scenario, stats: dict) -> np.ndarray:
     the step-2 pose problem with no previous pose (a speed limit that never binds).
     """
     settings = step_settings(scenario)
-    pose0 = Step2(model, (), settings)
+    pose0 = CACHE.newton(model, (), settings)
     lo, hi = settings.stroke
     g = np.linspace(lo, hi, scenario.solver["initial_pose_grid"])
     starts = np.array(np.meshgrid(g, g, g, indexing="ij")).reshape(3, -1).T
