@@ -3,7 +3,8 @@
 The base lengths ``rho1`` live on a grid of cell ``h`` over the stroke. A path
 visits one grid point per pose; a held base actuator never moves, a free one moves
 at most ``w_k = round(v dt_k / h)`` cells per step (the velocity limit, rounded to
-the grid). The path's cost is the largest ``|tau|`` over its poses, and a grid point
+the grid) and only so far that its distal leg turns by at most the swing limit of
+the NLP (leg i depends on ``rho_i1`` alone, so the allowed moves stay per axis). The path's cost is the largest ``|tau|`` over its poses, and a grid point
 is allowed at pose ``k`` only if its distal lengths are within the stroke and
 ``s det(J2) >= margin`` for the chosen sign ``s``: every path is
 singularity-consistent by construction.
@@ -12,8 +13,8 @@ For this min-max cost Bellman's recursion is
 
     V_0(x) = c_0(x),    V_k(x) = max(c_k(x), min_{|x' - x| <= w_k} V_{k-1}(x')),
 
-and the inner minimum over a box is separable: a sliding minimum along each axis
-in turn. The optimal path is recovered backwards from ``argmin V_{N-1}``. The
+and the inner minimum over the allowed moves is separable: a minimum along each
+axis in turn, over an ``n_g x n_g`` table of allowed moves. The optimal path is recovered backwards from ``argmin V_{N-1}``. The
 grid and the rounding of the velocity limit make it approximate; the NLP refines it.
 """
 
@@ -37,22 +38,44 @@ def cost_function(model: Model, stroke) -> ca.Function:
     return ca.Function("dp_cost", [rho1, P, phi, F], [ca.if_else(ok, c, ca.inf), ex["det_J2"]])
 
 
-def _sliding_min(V: np.ndarray, axis: int, w: int) -> np.ndarray:
-    if w <= 0:
-        return V
-    out = V.copy()
-    n = V.shape[axis]
-    for d in range(1, min(w, n - 1) + 1):
-        lo = [slice(None)] * 3
-        hi = [slice(None)] * 3
-        lo[axis], hi[axis] = slice(0, n - d), slice(d, n)
-        np.minimum(out[tuple(lo)], V[tuple(hi)], out=out[tuple(lo)])
-        np.minimum(out[tuple(hi)], V[tuple(lo)], out=out[tuple(hi)])
-    return out
+def leg_directions(model: Model, tr, F, g: np.ndarray) -> np.ndarray:
+    """``n_i2`` of leg i with ``rho_i1`` at each grid value, at every pose: (N, n_g, 2, 3).
+    Leg i depends on ``rho_i1`` alone, so one model evaluation per (pose, grid value)."""
+    N, n_g = tr.n_poses, g.size
+    rep = lambda X: np.repeat(X, n_g, axis=0)
+    ev = model.evaluate(rep(tr.P), rep(tr.phi), np.tile(g[:, None], (N, 3)), rep(F))
+    d = ev["B"] - ev["A"]
+    return (d / np.linalg.norm(d, axis=1, keepdims=True)).reshape(N, n_g, 2, 3)
+
+
+def transitions(n2: np.ndarray, g: np.ndarray, reach: np.ndarray, free, cos_swing: float) -> np.ndarray:
+    """Allowed moves of each base length from pose k-1 (index x') to pose k (index x):
+    ``(N, 3, n_g, n_g)`` booleans, ``[k, i, x', x]``. A free joint moves at most its
+    reach (the velocity limit on the grid) with leg i turning by at most the swing
+    limit; a held one does not move."""
+    N, n_g = n2.shape[0], g.size
+    allowed = np.zeros((N, 3, n_g, n_g), dtype=bool)
+    step = np.abs(g[:, None] - g[None, :])
+    for i in range(3):
+        if i not in free:
+            allowed[:, i] = np.eye(n_g, dtype=bool)
+            continue
+        turn = np.einsum("kad,kbd->kab", n2[:-1, :, :, i], n2[1:, :, :, i])  # n_i2(k-1, x') . n_i2(k, x)
+        allowed[1:, i] = (step[None] <= reach[:, None, None] + 1e-12) & (turn >= cos_swing)
+    return allowed
+
+
+def _min_over_moves(V: np.ndarray, axis: int, allowed: np.ndarray) -> np.ndarray:
+    """``out[.., x, ..] = min over allowed x' of V[.., x', ..]`` along one axis."""
+    Vt = np.moveaxis(V, axis, 0)
+    n_g = Vt.shape[0]
+    flat = Vt.reshape(n_g, -1)
+    out = np.where(allowed[:, :, None], flat[:, None, :], np.inf).min(axis=0)
+    return np.moveaxis(out.reshape(Vt.shape), 0, axis)
 
 
 def dp_paths(model: Model, tr, F, fixed, stroke, max_speed: float, cell: float, margin: float,
-             threads: int = 1):
+             threads: int = 1, max_leg_swing_deg: float = 90.0):
     """The min-max path on the grid for each sign of det(J2).
 
     Returns ``{sign: (rho1 (N, 3), value)}`` for the signs (+1, -1) that have an
@@ -69,8 +92,10 @@ def dp_paths(model: Model, tr, F, fixed, stroke, max_speed: float, cell: float, 
     free = free_indices(fixed)
     N = tr.n_poses
     shape = (n_g, n_g, n_g)
+    # the velocity limit rounded to the grid: a free joint moves round(v dt / h) cells
+    reach = np.round(max_speed * np.asarray(tr.dt) / h) * h
+    allowed = transitions(leg_directions(model, tr, F, g), g, reach, free, np.cos(np.radians(max_leg_swing_deg)))
     V = {s: np.empty((N, *shape)) for s in (1.0, -1.0)}
-    window = [0] + [int(round(max_speed * dt / h)) for dt in tr.dt]
     for k in range(N):
         c, det = (np.asarray(a).reshape(shape) for a in cost(
             grid, np.repeat(tr.P[k][:, None], n_s, 1), tr.phi[k], np.repeat(F[k][:, None], n_s, 1)))
@@ -81,27 +106,24 @@ def dp_paths(model: Model, tr, F, fixed, stroke, max_speed: float, cell: float, 
                 continue
             M = Vs[k - 1]
             for ax in free:
-                M = _sliding_min(M, ax, window[k])
+                M = _min_over_moves(M, ax, allowed[k, ax])
             Vs[k] = np.maximum(ck, M)
     out = {}
     for s, Vs in V.items():
         value = float(Vs[-1].min())
         if np.isfinite(value):
-            out[s] = (g[_backtrack(Vs, window, free)], value)
+            out[s] = (g[_backtrack(Vs, allowed)], value)
     return out
 
 
-def _backtrack(V: np.ndarray, window, free) -> np.ndarray:
-    """Grid indices of an optimal path: from the best end point, the best predecessor
-    within the window; ties go to the nearest, so the path does not wander where the
-    cost is flat."""
+def _backtrack(V: np.ndarray, allowed: np.ndarray) -> np.ndarray:
+    """Grid indices of an optimal path: from the best end point, the best allowed
+    predecessor; ties go to the nearest, so the path does not wander where the cost is flat."""
     N, n_g = V.shape[0], V.shape[1]
     idx = np.zeros((N, 3), dtype=int)
     idx[-1] = np.unravel_index(int(np.argmin(V[-1])), V[-1].shape)
     for k in range(N - 1, 0, -1):
-        w = window[k]
-        ranges = [np.arange(max(0, idx[k, a] - w), min(n_g, idx[k, a] + w + 1)) if a in free
-                  else np.array([idx[k, a]]) for a in range(3)]
+        ranges = [np.flatnonzero(allowed[k, a][:, idx[k, a]]) for a in range(3)]
         sub = V[k - 1][np.ix_(*ranges)]
         dist = sum(np.abs(r - idx[k, a]).reshape([-1 if b == a else 1 for b in range(3)])
                    for a, r in enumerate(ranges))

@@ -18,14 +18,15 @@ energy with the max force held within ``force_slack`` of it.
 
 from __future__ import annotations
 
-import os
 import time
 
 import numpy as np
 
 from . import ppmp
 from .dp_initialiser import dp_paths, within_speed_limit
-from .results import Solution, energy, feasibility_violation, max_force, pose_table, singularity_crossings
+from .results import (Solution, energy, feasibility_violation, max_force, pose_table, segment_forces,
+                      singularity_crossings)
+from .runner import solver_threads
 from .whole_trajectory import WholeTrajectoryNLP
 
 
@@ -34,8 +35,9 @@ REFINE_WITHIN = 1.2
 
 
 def _check(model, tr, F, rho1, scenario, margin: float):
-    """(max force, energy-free verdict) of a candidate, through the model: None if it
-    breaks a stroke or a speed limit by more than 1e-6 or changes the sign of det(J2)."""
+    """(max force, sign of det(J2)) of a candidate, through the model: None if it breaks
+    a stroke or a speed limit by more than 1e-6, or changes the sign of det(J2) at a
+    pose or at any sample of the straight segments between poses."""
     steps = pose_table(model, tr, F, rho1)
     if not np.all(np.isfinite(steps["det_J2"])):
         return None
@@ -44,18 +46,21 @@ def _check(model, tr, F, rho1, scenario, margin: float):
         return None
     if singularity_crossings(steps["det_J2"]) or np.min(np.abs(steps["det_J2"])) < 0.5 * margin:
         return None
+    _, det = segment_forces(model, tr, F, rho1, np.arange(tr.n_poses - 1), scenario.solver["between_step_samples"])
+    if np.any(np.sign(det) != np.sign(steps["det_J2"][0])):
+        return None
     return max_force(steps), float(np.sign(steps["det_J2"][0]))
 
 
 def _starts(scenario, case, model, tr, F, stats):
     """Candidate starts: (label, rho1 (N, 3), sign of det(J2) to keep)."""
     s = scenario.solver
-    threads = s["threads"] or (os.cpu_count() or 1)
+    threads = solver_threads(s)
     margin = s["guard_margin"]
     t0 = time.perf_counter()
     out = []
     dp = dp_paths(model, tr, F, case.fixed, scenario.manipulator.stroke_m, scenario.manipulator.max_speed_m_s,
-                  s["dp_grid_m"], margin, threads)
+                  s["dp_grid_m"], margin, threads, s["max_leg_swing_deg"])
     stats["dp_s"] = time.perf_counter() - t0
     stats["dp_N"] = {("+" if sg > 0 else "-"): v for sg, (_, v) in dp.items()}
     for sg, (rho1, _) in sorted(dp.items(), key=lambda kv: kv[1][1]):
@@ -82,6 +87,17 @@ def _starts(scenario, case, model, tr, F, stats):
     return out
 
 
+#: IPOPT verdicts that mean a budget ran out rather than a failure of the problem.
+BUDGET_STATUSES = ("Maximum_Iterations_Exceeded", "Maximum_WallTime_Exceeded", "Maximum_CpuTime_Exceeded")
+
+
+def _unsuccessful(ipopt_status: str) -> str:
+    """The case's status when no IPOPT solve succeeded but a feasible candidate is kept."""
+    if ipopt_status in BUDGET_STATUSES:
+        return f"budget reached ({ipopt_status}): best feasible solution kept"
+    return f"ipopt failed ({ipopt_status}): best feasible solution kept"
+
+
 def run_global(scenario, case, model, tr, F) -> Solution:
     s = scenario.solver
     margin = s["guard_margin"]
@@ -89,7 +105,8 @@ def run_global(scenario, case, model, tr, F) -> Solution:
     starts = _starts(scenario, case, model, tr, F, stats)
     nlp = WholeTrajectoryNLP(model, case.fixed, tr, F, scenario.manipulator.stroke_m,
                              scenario.manipulator.max_speed_m_s, margin, s["formulation"], s["second_stage"],
-                             {"ipopt.max_iter": s["ipopt_max_iter"], "ipopt.max_wall_time": s["ipopt_max_wall_s"]})
+                             {"ipopt.max_iter": s["ipopt_max_iter"], "ipopt.max_wall_time": s["ipopt_max_wall_s"]},
+                             s["max_leg_swing_deg"])
     # Every feasible, consistent start is a candidate; the best few are refined by IPOPT.
     scored, candidates = [], []
     for label, rho1, sg in starts:
@@ -122,18 +139,20 @@ def run_global(scenario, case, model, tr, F) -> Solution:
     stats.update(build_s=nlp.build_s, starts=tried, n_variables=nlp.n_w, n_constraints=nlp.n_g)
     if not candidates:
         last = tried[-1]["ipopt"] if tried else "no start"
-        return Solution(rho1=np.zeros((0, 3)), status=f"failed: {last}",
+        return Solution(rho1=np.zeros((0, 3)), status=f"failed: IPOPT {last}",
                         message="no feasible, singularity-consistent start or IPOPT solution", stats=stats)
     force, label, rho1, sg = min(candidates, key=lambda c: c[0])
     stats.update(stage1_N=force, stage1_from=label, det_sign=int(sg),
                  stage1_energy_J=energy(pose_table(model, tr, F, rho1)))
-    status = "ok" if any_success else f"ipopt failed: {tried[-1]['ipopt'] if tried else 'not run'}"
+    status = "ok" if any_success else _unsuccessful(tried[-1]["ipopt"] if tried else "not run")
     message = f"best of {len(tried)} IPOPT solves and {len(starts)} starts: {label}" + (
-        "" if any_success else " (a start: IPOPT did not converge from any)")
+        "" if any_success else " (best feasible solution kept: IPOPT converged from no start)")
     if s["second_stage"] != "none":
         # Stage 2 refines a verified optimum within an iteration budget: its last iterate
         # is kept if it passes the same checks and keeps the force within the cap.
-        cap = force * (1 + s["force_slack"])
+        # ... and never above the best feasible, consistent start: the result is no worse than it
+        best_start = min((c[0] for c in candidates if not c[1].startswith("ipopt[")), default=np.inf)
+        cap = min(force * (1 + s["force_slack"]), max(force, best_start))
         r2, _, st2 = nlp.solve(rho1, sg, stage=1, t_cap=cap, warm=True, max_iter=s["stage2_max_iter"])
         res2 = _check(model, tr, F, r2, scenario, margin)
         e2 = None if res2 is None else energy(pose_table(model, tr, F, r2))

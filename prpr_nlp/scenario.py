@@ -164,6 +164,9 @@ SOLVER_KEYS = {
     "global_ppmp_step1": (_bool, False),  # also start from the full PPMP (step 1) of the combination
     "stage2_max_iter": (_num(integer=True, lo=1, hi=100_000), 200),  # IPOPT budget of the second stage
     "ipopt_max_wall_s": (_num(positive=True), 30.0),  # per IPOPT solve
+    # global: largest turn of a distal leg between two poses; keeps the straight segment
+    # between poses away from rho_i2 = 0 and from the det(J2) = 0 it brings
+    "max_leg_swing_deg": (_num(positive=True, hi=90.0), 90.0),
     # keep the sign of det(J2) in every PPMP step, |det(J2)| >= guard_margin
     "singularity_guard": (_bool, False),
     "guard_margin": (_num(positive=True, hi=1.0), 0.002),

@@ -31,7 +31,8 @@ from .model import Model
 
 
 def pose_function(model: Model, lifted: bool) -> ca.Function:
-    """One pose: ``(rho1, P, phi, F[, tau2]) -> (rho2, tau, det[, residual])``.
+    """One pose: ``(rho1, P, phi, F[, tau2]) -> (rho2, tau, det, d[, residual])``, with
+    ``d`` the leg vectors ``B_i - A_i`` (``rho_i2 n_i2``) stacked.
 
     ``tau`` stacks ``tau1`` (Eq. 4) and ``tau2``: from Eq. (5) when condensed, the
     variable itself when lifted, with the residual ``J2^T tau2 - F`` of Eq. (2).
@@ -40,10 +41,10 @@ def pose_function(model: Model, lifted: bool) -> ca.Function:
     ex = model.expressions(P, phi, rho1, F)
     if not lifted:
         return ca.Function("pose_condensed", [rho1, P, phi, F],
-                           [ex["rho2"], ca.vertcat(ex["tau1"], ex["tau2"]), ex["det_J2"]])
+                           [ex["rho2"], ca.vertcat(ex["tau1"], ex["tau2"]), ex["det_J2"], ca.vec(ex["B"] - ex["A"])])
     tau2 = ca.SX.sym("tau2", 3)
     return ca.Function("pose_lifted", [rho1, P, phi, F, tau2],
-                       [ex["rho2"], ca.vertcat(ex["a_diag"] * tau2, tau2), ex["det_J2"],
+                       [ex["rho2"], ca.vertcat(ex["a_diag"] * tau2, tau2), ex["det_J2"], ca.vec(ex["B"] - ex["A"]),
                         ca.mtimes(ex["J2T"], tau2) - F])
 
 
@@ -89,7 +90,8 @@ class WholeTrajectoryNLP:
     """
 
     def __init__(self, model: Model, fixed, tr, F, stroke, max_speed: float, margin: float,
-                 formulation: str = "condensed", second_stage: str = "energy", ipopt_options: dict | None = None):
+                 formulation: str = "condensed", second_stage: str = "energy", ipopt_options: dict | None = None,
+                 max_leg_swing_deg: float = 90.0):
         t0 = time.perf_counter()
         self.model, self.fixed, self.tr, self.F = model, tuple(fixed), tr, np.asarray(F)
         self.free, self.held = free_indices(fixed), held_indices(fixed)
@@ -111,13 +113,13 @@ class WholeTrajectoryNLP:
         ubw = [np.full(nf * N, hi), np.full(nh, hi), [np.inf]]
         if self.lifted:
             T2 = ca.MX.sym("T2", 3, N)
-            rho2, tau, det, residual = fn(*args, T2)
+            rho2, tau, det, d, residual = fn(*args, T2)
             c.add("statics J2^T tau2 = F (Eq. 2)", residual, 0, 0)
             blocks.append(ca.vec(T2))
             lbw.append(np.full(3 * N, -np.inf))
             ubw.append(np.full(3 * N, np.inf))
         else:
-            rho2, tau, det = fn(*args)
+            rho2, tau, det, d = fn(*args)
         c.add("epigraph tau <= t", ca.vec(tau) - t, -np.inf, 0)
         c.add("epigraph -tau <= t", ca.vec(-tau) - t, -np.inf, 0)
         c.add("distal strokes (Eq. 8)", rho2, lo, hi)
@@ -126,6 +128,17 @@ class WholeTrajectoryNLP:
             c.add("base velocities (Eq. 9)", X[:, 1:] - X[:, :-1], -np.tile(reach, (nf, 1)), np.tile(reach, (nf, 1)))
         c.add("distal velocities (Eq. 9)", rho2[:, 1:] - rho2[:, :-1], -np.tile(reach, (3, 1)), np.tile(reach, (3, 1)))
         c.add("singularity s det(J2) >= margin", sign * det - margin, 0, np.inf)
+        # A leg may turn by less than the swing limit between poses: d_i(k).d_i(k+1) >=
+        # cos(swing) rho_i2(k) rho_i2(k+1), written without the unit vectors (at the default
+        # 90 degrees it is bilinear, d.d' >= 0). Below 90 degrees, and with both ends within
+        # the stroke, |B_i - A_i| >= rho_min / sqrt(2) all along the straight segment between
+        # the poses. Without it the optimum swings a short leg through A_i = B_i in one step
+        # and det(J2) dips through zero between two poses (seen: 151,000 N between poses).
+        dots = ca.vertcat(*[d[2 * i, 1:] * d[2 * i, :-1] + d[2 * i + 1, 1:] * d[2 * i + 1, :-1]
+                            for i in range(3)])
+        cos_swing = float(np.cos(np.radians(max_leg_swing_deg)))
+        swing = dots - cos_swing * rho2[:, 1:] * rho2[:, :-1] if abs(cos_swing) > 1e-12 else dots
+        c.add("leg swing d_i(k).d_i(k+1) >= cos(max swing) rho_i2(k) rho_i2(k+1)", swing, 0, np.inf)
         c.add("stage 2: t <= t_cap", t - t_cap, -np.inf, 0)
         rho = ca.vertcat(rho1, rho2)
         if second_stage == "energy":
