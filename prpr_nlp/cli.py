@@ -8,6 +8,10 @@ cannot read.
 from __future__ import annotations
 
 import argparse
+import json
+import os
+from pathlib import Path
+import signal
 import sys
 
 from . import __version__
@@ -30,6 +34,12 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--methods", default=None,
                    help=f"comma-separated methods to run, of {', '.join(METHODS)} (default: every case)")
     r.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    r.add_argument("--jobs", type=int, default=None,
+                   help="cases run in parallel, in separate processes (default: the machine's cores); "
+                        "results equal a serial run's")
+    r.add_argument("--resume", metavar="DIR", default=None,
+                   help="finish an interrupted run into DIR (instead of --out): cases already done there "
+                        "with the same resolved scenario are kept, the others are run")
     r.add_argument("--plots", action="store_true", help="draw the figures into DIR/figures after the run")
     r.add_argument("--plot-format", choices=FORMATS, default="png",
                    help="format of the figures with --plots (default: %(default)s)")
@@ -60,33 +70,94 @@ def _progress(quiet: bool, text: str) -> None:
         print(text, file=sys.stderr, flush=True)
 
 
+def _resumable(out: Path, scenario) -> dict:
+    """Finished cases of an earlier run into ``out`` of the same resolved scenario."""
+    from .results import INTERRUPTED, CaseResult
+
+    try:
+        doc = json.loads((out / "summary.json").read_text())
+    except (OSError, ValueError):
+        raise ScenarioError("--resume", "no readable summary.json in the results folder", str(out)) from None
+    if doc.get("scenario") != json.loads(json.dumps(scenario.to_dict())):
+        raise ScenarioError("--resume", "the results come from a different scenario (resolved scenarios differ)",
+                            str(out))
+    done = {}
+    for entry in doc.get("cases", []):
+        csv_ok = not entry.get("steps_csv") or (out / entry["steps_csv"]).is_file()
+        if entry.get("status") != INTERRUPTED and csv_ok:
+            done[entry["case"]] = CaseResult.from_summary(entry, out)
+    return done
+
+
+class _Stop:
+    """Set by Ctrl-C or SIGTERM. CasADi polls for signals inside long evaluations and
+    turns the handler's KeyboardInterrupt into a RuntimeError or SystemError of its
+    own, so the run tells an interruption by this flag, not by the exception's type."""
+    requested = False
+
+
+def _on_signal(signum, frame):
+    _Stop.requested = True
+    raise KeyboardInterrupt  # handled like Ctrl-C: write what finished, exit 130
+
+
 def cmd_run(args) -> int:
-    from .results import write_case_csv, write_summary, write_table1
-    from .runner import run_case
+    from .report import write_report
+    from .results import CaseResult, write_case_csv, write_summary, write_table1
+    from .runner import run_cases
 
     scenario = load(args.scenario)
     cases = _select(scenario, args.methods)
+    if args.jobs is not None and args.jobs < 1:
+        raise ScenarioError("--jobs", "must be at least 1", args.jobs)
+    out = Path(args.resume if args.resume is not None else args.out)
+    done = _resumable(out, scenario) if args.resume is not None else {}
     tr = scenario.build_trajectory()
     F = scenario.build_wrench(tr)
-    results, models = [], {}
-    for j, case in enumerate(cases, 1):
-        res = run_case(scenario, case, tr, F, models)
-        write_case_csv(args.out, res)
-        results.append(res)
+    results = [done.get(c.id) for c in cases]
+    todo = [j for j, r in enumerate(results) if r is None]
+    if done:
+        _progress(args.quiet, f"resuming {out}: {len(cases) - len(todo)} of {len(cases)} cases already done")
+
+    def summary_now():
+        write_summary(out, scenario, [r if r is not None else CaseResult.interrupted(c)
+                                      for r, c in zip(results, cases)])
+
+    def on_result(i, res):
+        j = todo[i]
+        write_case_csv(out, res)
+        results[j] = res
+        summary_now()  # after every case, so that even a killed run leaves a resumable summary
         force = "n/a" if res.max_force_N is None else f"{res.max_force_N:.1f} N"
         energy = "n/a" if res.energy_J is None else f"{res.energy_J:.1f} J"
-        _progress(args.quiet, f"[{j}/{len(cases)}] {case.id}: {res.status}, max force {force}, "
+        _progress(args.quiet, f"[{j + 1}/{len(cases)}] {res.case}: {res.status}, max force {force}, "
                               f"energy {energy} ({res.wall_s:.2f} s)")
         if res.singularity_crossings:
-            _progress(args.quiet, f"warning: {case.id} crosses a Type-2 singularity (det(J2) changes sign) "
+            _progress(args.quiet, f"warning: {res.case} crosses a Type-2 singularity (det(J2) changes sign) "
                                   f"{res.singularity_crossings} time(s); max force between poses "
                                   f"{res.max_force_between_steps_N:.1f} N")
-    write_summary(args.out, scenario, results)
+
+    previous = {sig: signal.signal(sig, _on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        run_cases(scenario, [cases[j] for j in todo], tr, F, args.jobs or (os.cpu_count() or 1), on_result)
+    except BaseException:  # noqa: BLE001 - see _Stop: the interruption may surface as another type
+        if not _Stop.requested:
+            raise
+        summary_now()
+        finished = sum(r is not None for r in results)
+        _progress(args.quiet, f"interrupted: {finished} of {len(cases)} cases written to {out}/summary.json; "
+                              f"rerun with --resume {out} to finish")
+        return 130
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    summary_now()
     if any(r.method != "evaluate" for r in results):
-        write_table1(args.out)
-    _progress(args.quiet, f"wrote {args.out}/summary.json")
+        write_table1(out)
+    _progress(args.quiet, f"wrote {out}/summary.json")
     if args.plots:
-        _plot(args.out, args.plot_format, None, args.quiet)
+        _plot(out, args.plot_format, None, args.quiet)
+    write_report(out)
     return 0
 
 
@@ -103,6 +174,9 @@ def _plot(out, fmt, cases, quiet) -> None:
 def cmd_plot(args) -> int:
     cases = None if args.cases is None else [c.strip() for c in args.cases.split(",") if c.strip()]
     _plot(args.dir, args.format, cases, args.quiet)
+    from .report import write_report
+
+    write_report(args.dir)
     return 0
 
 

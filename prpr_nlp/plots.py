@@ -780,6 +780,7 @@ def plot_results(out_dir, fmt: str = "png", cases=None, animate=None, landscape_
         if unknown:
             raise ResultsError("--cases", f"no such case in {out / 'summary.json'}", unknown[0])
         chosen = [c for c in all_cases if c["case"] in cases]
+    chosen = [c for c in chosen if c.get("steps_csv", None) != ""]  # an interrupted case has no CSV
     steps_of = {c["case"]: load_steps(out, c) for c in chosen}
     fig_dir = out / "figures"
     written: list[Path] = []

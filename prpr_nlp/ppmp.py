@@ -14,7 +14,6 @@
 
 from __future__ import annotations
 
-import os
 import time
 
 import numpy as np
@@ -22,6 +21,7 @@ import numpy as np
 from .dokr import fixed_tag
 from .ppmp_ipopt import Step2Ipopt
 from .ppmp_step import Step2, StepSettings
+from .runner import solver_threads
 from .results import Solution
 
 #: A pass that fails scores this (N) in step 1's search.
@@ -85,9 +85,10 @@ def pass_solution(solver, model, tr, F, rho1_0, keep_sign: bool, stats: dict) ->
     bad = np.flatnonzero(~converged[: n - 1]) + 1
     stats["unconverged_poses"] = int(bad.size)
     if status == "ok" and bad.size:
-        status = f"not converged at {bad.size} poses"
-        message = f"the pose solver did not converge at poses {', '.join(map(str, bad[:10]))}" + (
-            " ..." if bad.size > 10 else "")
+        status = f"budget reached: not converged at {bad.size} poses"
+        message = (f"the pose solver reached its iteration budget without converging at poses "
+                   f"{', '.join(map(str, bad[:10]))}" + (" ..." if bad.size > 10 else "") +
+                   "; the last iterate of each pose is kept (it meets every limit)")
     cols = {"solver_converged": np.concatenate([[1], converged.astype(int)]),
             "solver_iterations": np.concatenate([[0], iters])}
     return Solution(rho1=rho1[:n], status=status, message=message, stats=stats, columns=cols)
@@ -149,7 +150,7 @@ def step1_initial(solver, model, tr, F, scenario, case, keep_sign: bool, stats: 
     Latin hypercube; then compass searches from the best few."""
     s = scenario.solver
     lo, hi = scenario.manipulator.stroke_m
-    threads = s["threads"] or (os.cpu_count() or 1)
+    threads = solver_threads(s)
     # Seeded from the scenario and the case id, so that every case is reproducible alone.
     rng = np.random.default_rng([s["seed"], *map(ord, case.id)])
     corners = np.array(np.meshgrid(*[[lo, hi]] * 3, indexing="ij")).reshape(3, -1).T
@@ -168,7 +169,10 @@ def step1_initial(solver, model, tr, F, scenario, case, keep_sign: bool, stats: 
         evals += n
         if f < best_f:
             best_x, best_f = x, f
-    stats.update(step1_evaluations=evals, step1_wall_s=time.perf_counter() - t0, step1_best_N=best_f)
+    # the best of the seeded samples alone: what the random part of the multistart found
+    sampled = float(np.min(scores[len(corners) + 2:], initial=np.inf))
+    stats.update(step1_evaluations=evals, step1_wall_s=time.perf_counter() - t0, step1_best_N=best_f,
+                 step1_best_sample_N=sampled)
     return np.asarray(best_x, float)
 
 

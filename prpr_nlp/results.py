@@ -40,6 +40,9 @@ SUMMARY_FIELDS = (
     "singularity_crossings", "max_force_between_steps_N", "status", "message", "wall_s", "steps_csv",
 )
 
+#: Status of a case that an interrupted run did not finish.
+INTERRUPTED = "interrupted"
+
 #: Tolerance on strokes and velocity limits when a result is checked (m, m/s).
 FEASIBILITY_TOL = 1e-6
 
@@ -85,6 +88,21 @@ class CaseResult:
     def success(self) -> bool:
         return self.status == "ok"
 
+    @classmethod
+    def interrupted(cls, case) -> "CaseResult":
+        """A case the run did not finish: no numbers, no CSV."""
+        return cls(case=case.id, manipulator=case.manipulator, method=case.method, fixed=list(case.fixed),
+                   initial=case.initial, singularity_guard=case.singularity_guard,
+                   initial_rho1_m=list(case.initial_rho1_m or ()), max_force_N=None, energy_J=None,
+                   singularity_crossings=0, max_force_between_steps_N=None, status=INTERRUPTED,
+                   message="the run was interrupted before this case finished", wall_s=0.0, steps_csv="")
+
+    @classmethod
+    def from_summary(cls, entry: dict, out_dir) -> "CaseResult":
+        """A finished case read back from ``summary.json`` and its CSV (``run --resume``)."""
+        steps = read_steps_csv(Path(out_dir) / entry["steps_csv"]) if entry.get("steps_csv") else {}
+        return cls(**{k: entry[k] for k in SUMMARY_FIELDS}, stats=entry.get("stats", {}), steps=steps)
+
     def summary(self) -> dict:
         d = {k: getattr(self, k) for k in SUMMARY_FIELDS}
         d["stats"] = self.stats
@@ -109,6 +127,8 @@ def _finite_or_none(obj):
 def pose_table(model: Model, tr: Trajectory, F: np.ndarray, rho1: np.ndarray) -> dict:
     """Per-pose table (CSV_COLUMNS) of the poses ``0..len(rho1)-1``, through the model."""
     n = rho1.shape[0]
+    if n == 0:  # a method that solved no pose: an empty table, header only
+        return {c: np.zeros(0) for c in CSV_COLUMNS}
     ev = model.evaluate(tr.P[:n], tr.phi[:n], rho1, F[:n])
     rho1 = rho1 if model.redundant else np.zeros_like(rho1)
     cols = [np.arange(n), tr.t[:n], tr.P[:n, 0], tr.P[:n, 1], tr.phi[:n], F[:n, 0], F[:n, 1], F[:n, 2],
@@ -139,7 +159,7 @@ def singularity_crossings(det_J2: np.ndarray) -> int:
     return int(np.count_nonzero(s[1:] * s[:-1] <= 0))
 
 
-def _segment_forces(model: Model, tr: Trajectory, F, rho1, steps: np.ndarray, samples: int):
+def segment_forces(model: Model, tr: Trajectory, F, rho1, steps: np.ndarray, samples: int):
     """|tau| max and det(J2) at ``samples`` interior points (endpoints included) of the
     straight segments from pose k to k+1, k in ``steps``: (len(steps), samples + 2) each."""
     u = np.arange(0, samples + 2) / (samples + 1)
@@ -167,12 +187,12 @@ def max_force_between_steps(model: Model, tr: Trajectory, F: np.ndarray, rho1: n
     n = rho1.shape[0]
     if n < 2:
         return max_force(pose_table(model, tr, F, rho1))
-    tau, det = _segment_forces(model, tr, F, rho1, np.arange(n - 1), samples)
+    tau, det = segment_forces(model, tr, F, rho1, np.arange(n - 1), samples)
     s = np.sign(det)
     crossing = np.flatnonzero(np.any(s[:, 1:] * s[:, :-1] <= 0, axis=1))
     best = float(np.max(tau))
     if crossing.size:
-        dense, _ = _segment_forces(model, tr, F, rho1, crossing, DENSE_SAMPLES)
+        dense, _ = segment_forces(model, tr, F, rho1, crossing, DENSE_SAMPLES)
         best = max(best, float(np.max(dense)))
     return best
 
@@ -212,11 +232,14 @@ def build_case_result(case, model: Model, tr: Trajectory, F: np.ndarray, sol: So
     n = rho1.shape[0]
     if status == "ok" and n < tr.n_poses:
         status = f"incomplete: {n} of {tr.n_poses} poses"
-    if status == "ok":
+    if n and not status.startswith(("infeasible", "non-finite")):
+        # every kept solution is checked, also one kept at the end of a budget
         bad = feasibility_violation(steps, tr, scenario.manipulator.stroke_m, scenario.manipulator.max_speed_m_s,
                                     model.manipulator)
-        if bad is not None:
+        if bad is not None and status == "ok":
             status, message = f"infeasible at pose {bad[0]}", bad[1]
+        elif bad is not None:
+            message += f"; and infeasible at pose {bad[0]}: {bad[1]}"
     ok_rows = n > 0
     crossings = singularity_crossings(steps["det_J2"]) if ok_rows else 0
     return CaseResult(

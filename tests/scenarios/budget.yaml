@@ -1,0 +1,36 @@
+# Failure mode: iteration budgets too small to converge.
+# Expected: the status says the budget was reached and the best feasible solution is kept.
+name: budget
+
+manipulator:
+  base_side_m: 0.3
+  platform_side_m: 0.05
+  leg_angles_deg: [90, 210, 330]
+  stroke_m: [0.01, 0.29]
+  max_speed_m_s: 0.15
+
+trajectory:
+  kind: spiral
+  center_m: [-0.05, 0.0]
+  a_m: 0.03
+  psi_deg: 75
+  beta_start_deg: 0
+  beta_end_deg: 360
+  poses: 41
+  speed_m_s: 0.005
+  phi_deg: 30
+
+wrench:
+  kind: tangential
+  force_N: 100
+  moment_Nm: 10
+
+cases:
+  - {id: global_none, method: global}
+  - {id: ppmp_given, method: ppmp, initial: given, initial_rho1_m: [0.054, 0.202, 0.290]}
+
+solver:
+  ipopt_max_iter: 1
+  stage2_max_iter: 1
+  global_refine: 1
+  newton_iterations: 1
