@@ -4,6 +4,7 @@
     python benchmarks/run.py table1     # the whole Table 1 run through the command line
     python benchmarks/run.py global     # method global per DOKR combination
     python benchmarks/run.py formulations  # condensed versus lifted, warm and cold starts
+    python benchmarks/run.py scaling    # build/solve time and peak memory against the number of poses
     python benchmarks/run.py all
 
 Figures are medians over repeated runs, with min and max. Results are measured on
@@ -27,6 +28,7 @@ import tempfile
 import time
 
 import numpy as np
+import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -189,14 +191,96 @@ def bench_formulations(repeats: int) -> None:
                 f"{repeats} solve(s) each; the sign of det(J2) is the DP's best.")
 
 
-SUITES = {"step2": bench_step2, "table1": bench_table1, "global": bench_global, "formulations": bench_formulations}
+SCALING_POSES = (101, 201, 401, 801, 1601, 3201)
+
+
+def _scale_one(method: str, poses: int, repeats: int) -> dict:
+    """One measurement, run in a fresh process so that its peak memory is its own."""
+    import resource
+
+    from prpr_nlp.dp_initialiser import dp_paths, within_speed_limit
+    from prpr_nlp.whole_trajectory import WholeTrajectoryNLP
+
+    raw = yaml.safe_load((ROOT / "configs" / "spiral.yaml").read_text())
+    raw["trajectory"]["poses"] = poses
+    sc = S.from_dict(raw)
+    tr = sc.build_trajectory()
+    F, model = sc.build_wrench(tr), Model(sc.manipulator.geometry)
+    man, s = sc.manipulator, sc.solver
+    out = {"poses": poses}
+    if method == "ppmp":  # a step-2 pass from the printed "none" start (step 1 is repeated passes of it)
+        t0 = time.perf_counter()
+        solver = ppmp.Step2(model, (), ppmp.step_settings(sc))
+        solver.run(tr, F, TABLE1[1][2])
+        out["build_s"] = time.perf_counter() - t0
+        times = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            _, feas, conv, iters, _ = solver.run(tr, F, TABLE1[1][2])
+            times.append(time.perf_counter() - t0)
+        out.update(solve_s=statistics.median(times), iterations=int(iters.sum()), status="ok" if feas.all() else
+                   "infeasible")
+    else:  # global, none fixed: the DP initialiser, then one warm stage-1 IPOPT solve from its best path
+        t0 = time.perf_counter()
+        dp = dp_paths(model, tr, F, (), man.stroke_m, man.max_speed_m_s, s["dp_grid_m"], s["guard_margin"], 2,
+                      s["max_leg_swing_deg"])
+        out["initialiser_s"] = time.perf_counter() - t0
+        sign, (rho, _) = min(dp.items(), key=lambda kv: kv[1][1])
+        rho = within_speed_limit(rho, tr.dt, man.max_speed_m_s, ())
+        t0 = time.perf_counter()
+        nlp = WholeTrajectoryNLP(model, (), tr, F, man.stroke_m, man.max_speed_m_s, s["guard_margin"],
+                                 s["formulation"], "none", {"ipopt.max_iter": 3000, "ipopt.max_wall_time": 1800.0},
+                                 s["max_leg_swing_deg"])
+        nlp.solver(True)
+        out["build_s"] = time.perf_counter() - t0
+        times = []
+        for _ in range(repeats):
+            _, t, st = nlp.solve(rho, sign, warm=True)
+            times.append(st["solve_s"])
+        out.update(solve_s=statistics.median(times), iterations=st["iterations"], status=st["return_status"],
+                   max_N=t, variables=nlp.n_w, constraints=nlp.n_g)
+    out["peak_rss_MiB"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    return out
+
+
+def bench_scaling(repeats: int, poses=SCALING_POSES) -> None:
+    """Build and solve time and peak memory of ppmp (a step-2 pass) and global against the poses."""
+    rows, fits = [], []
+    for method in ("ppmp", "global"):
+        series = []
+        for n in poses:
+            p = subprocess.run([sys.executable, str(Path(__file__).resolve()), "_scale_one", method, str(n),
+                                "--repeats", str(repeats)], capture_output=True, text=True, cwd=ROOT, check=True)
+            r = json.loads(p.stdout.strip().splitlines()[-1])
+            series.append(r)
+            rows.append([method, n, r.get("initialiser_s", 0.0), r["build_s"], r["solve_s"], r["iterations"],
+                         r["solve_s"] / max(r["iterations"], 1), r["peak_rss_MiB"], r["status"]])
+            print(rows[-1], file=sys.stderr, flush=True)
+        x = np.log([r["poses"] for r in series])
+        for key in ("build_s", "solve_s", "peak_rss_MiB") + (("initialiser_s",) if method == "global" else ()):
+            fits.append(f"`{method}` {key}: N^{np.polyfit(x, np.log([r[key] for r in series]), 1)[0]:.2f}")
+    write_table("scaling", "Scaling with the number of poses (the seed spiral, none fixed)",
+                ["method", "poses", "initialiser_s", "build_s", "solve_s", "iterations", "s_per_iteration",
+                 "peak_rss_MiB", "status"], rows,
+                f"Each row a fresh process; solve time the median of {repeats} run(s). `ppmp`: one step-2 pass from "
+                "the printed start (step 1 is repeated passes); `global`: the DP initialiser, then one warm stage-1 "
+                "IPOPT solve from its best path. Fitted growth exponents (least squares on log-log): "
+                + "; ".join(fits) + ".")
+
+
+SUITES = {"step2": bench_step2, "table1": bench_table1, "global": bench_global, "formulations": bench_formulations,
+          "scaling": bench_scaling}
 
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("suite", choices=[*SUITES, "all"])
+    p.add_argument("suite", choices=[*SUITES, "all", "_scale_one"])
+    p.add_argument("args", nargs="*", help=argparse.SUPPRESS)
     p.add_argument("--repeats", type=int, default=None, help="runs per figure (default: 11 for step2, 1 else)")
     args = p.parse_args(argv)
+    if args.suite == "_scale_one":  # internal: one scaling measurement in its own process
+        print(json.dumps(_scale_one(args.args[0], int(args.args[1]), args.repeats or 1)))
+        return 0
     for name in SUITES if args.suite == "all" else [args.suite]:
         SUITES[name](args.repeats or (11 if name == "step2" else 1))
     return 0
