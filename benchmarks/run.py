@@ -1,7 +1,7 @@
 """Benchmark suite: prints a table and writes benchmarks/results/<suite>.md and .csv.
 
     python benchmarks/run.py step2      # one 801-pose PPMP step-2 pass per combination
-    python benchmarks/run.py table1     # the whole Table 1 run through the command line
+    python benchmarks/run.py table1     # the whole seed run, --jobs 1 and 2; per-case table (methods.md)
     python benchmarks/run.py global     # method global per DOKR combination
     python benchmarks/run.py formulations  # condensed versus lifted, warm and cold starts
     python benchmarks/run.py scaling    # build/solve time and peak memory against the number of poses
@@ -102,25 +102,52 @@ def bench_step2(repeats: int) -> None:
                 "with an IPOPT nlpsol per pose in a Python loop (one run).")
 
 
+def _case_row(c) -> list:
+    """One case of a summary: the figures of the per-method table."""
+    st = c["stats"]
+    build = st.get("build_s", 0.0)
+    solve = st.get("final_solve_s", st.get("step1_wall_s", 0.0) + st.get("step2_wall_s", 0.0))
+    iters = (sum(x["iterations"] for x in st["starts"]) if "starts" in st else st.get("iterations", 0))
+    return [c["case"], c["method"], fixed_tag(c["fixed"]), c["status"], c["max_force_N"],
+            c["max_force_between_steps_N"], c["energy_J"], c["singularity_crossings"], build, solve, iters,
+            c["wall_s"]]
+
+
 def bench_table1(repeats: int) -> None:
-    """The whole seed scenario (Table 1 with step 1 for all eight combinations) from the command line."""
-    rows = []
-    for methods in ("ppmp,ppmp-initial-pose,evaluate",):
-        walls = []
-        for _ in range(repeats):
-            with tempfile.TemporaryDirectory() as tmp:
-                t0 = time.perf_counter()
-                subprocess.run([sys.executable, "-m", "prpr_nlp", "run", str(ROOT / "configs" / "spiral.yaml"),
-                                "--out", tmp, "--methods", methods, "--quiet"], check=True, cwd=ROOT)
-                walls.append(time.perf_counter() - t0)
-                cases = json.loads((Path(tmp) / "summary.json").read_text())["cases"]
-        med, lo, hi = _median_min_max(walls)
-        step1 = sum(c["stats"].get("step1_wall_s", 0.0) for c in cases)
-        rows.append([methods, len(cases), med, lo, hi, step1])
+    """The whole seed scenario from the command line: wall time with --jobs 1 and 2, and per case every figure."""
+    rows, cases = [], None
+    first = {}
+    for methods in ("ppmp,ppmp-initial-pose,evaluate,global",):
+        for jobs in ("1", "2"):
+            walls, runs = [], []
+            for _ in range(repeats):
+                with tempfile.TemporaryDirectory() as tmp:
+                    t0 = time.perf_counter()
+                    subprocess.run([sys.executable, "-m", "prpr_nlp", "run", str(ROOT / "configs" / "spiral.yaml"),
+                                    "--out", tmp, "--methods", methods, "--quiet", "--jobs", jobs], check=True,
+                                   cwd=ROOT)
+                    walls.append(time.perf_counter() - t0)
+                    runs.append(json.loads((Path(tmp) / "summary.json").read_text())["cases"])
+            cases = runs[-1]
+            key = lambda r: [(c["case"], c["max_force_N"], c["energy_J"], c["initial_rho1_m"]) for c in r]
+            first.setdefault(methods, key(runs[0]))
+            same = all(key(r) == first[methods] for r in runs)  # across repeats and across --jobs
+            med, lo, hi = _median_min_max(walls)
+            step1 = sum(c["stats"].get("step1_wall_s", 0.0) for c in cases)
+            glob = sum(c["wall_s"] for c in cases if c["method"] == "global")
+            rows.append([methods, jobs, len(cases), med, lo, hi, step1, glob, same])
     write_table("table1", "The whole Table 1 run (configs/spiral.yaml)",
-                ["methods", "cases", "wall_median_s", "wall_min_s", "wall_max_s", "step1_total_s"], rows,
-                f"Whole process, {repeats} run(s); includes step 1 for the eight combinations, with and "
-                "without the singularity guard, and the printed starts.")
+                ["methods", "jobs", "cases", "wall_median_s", "wall_min_s", "wall_max_s", "step1_total_s",
+                 "global_total_s", "identical_to_first_run"], rows,
+                f"Whole process, {repeats} run(s) each; includes step 1 for the eight combinations, with and "
+                "without the singularity guard, and the printed starts. `global_total_s`: the eight global cases' "
+                "own wall times (initialiser, build, solves, stage 2).")
+    write_table("methods", "Per method and DOKR combination (configs/spiral.yaml, every case)",
+                ["case", "method", "fixed", "status", "max_N", "between_steps_N", "energy_J", "crossings",
+                 "build_s", "solve_s", "iterations", "wall_s"], [_case_row(c) for c in cases],
+                "From the last run above. `solve_s`: global, the stage-1 IPOPT solve kept; ppmp, step 1 plus the "
+                "final step-2 pass. `iterations`: global, IPOPT's stage-1 iterations; ppmp, Newton iterations "
+                "of the final pass.")
 
 
 def _global_case(sc, fixed):

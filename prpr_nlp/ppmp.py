@@ -21,8 +21,8 @@ import numpy as np
 from .dokr import fixed_tag
 from .ppmp_ipopt import Step2Ipopt
 from .ppmp_step import Step2, StepSettings
-from .runner import solver_threads
 from .results import Solution
+from .runner import solver_threads
 
 #: A pass that fails scores this (N) in step 1's search.
 INFEASIBLE_SCORE = 1e12

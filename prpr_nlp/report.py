@@ -43,7 +43,7 @@ def _redundancy(cases) -> list[str]:
     if rpr is None or best is None:
         return []
     return [f"**Redundancy pays.** The non-redundant 3-RPR needs {rpr['max_force_N']:.1f} N along this trajectory. "
-            f"The best 3-PRPR result that never jumps a singularity, `{best['case']}` ({best['method']}, "
+            f"The best 3-PRPR result that never jumps a singularity, `{best['case']}` ({best['method']}; "
             f"{_label(best['fixed'])}), needs {best['max_force_N']:.1f} N: {_pct(best['max_force_N'], rpr['max_force_N']):.1f} % "
             f"less, with an energy of {best['energy_J']:.1f} J against {rpr['energy_J']:.1f} J."]
 
@@ -56,7 +56,8 @@ def _step1(cases) -> list[str]:
             f"(the method of [16]) gives {ref['max_force_N']:.1f} N; choosing it for the whole trajectory "
             f"(step 1, Eq. 7) gives {ours['max_force_N']:.1f} N, a reduction of "
             f"{_pct(ours['max_force_N'], ref['max_force_N']):.1f} % (paper: {TABLE1[1][3]} N, "
-            f"{TABLE1[1][4]:.1f} %)."]
+            f"{TABLE1[1][4]:.1f} %)" + (", though that solution jumps a singularity between poses (below)."
+                                        if ours["singularity_crossings"] else ".")]
 
 
 def _crossings(cases) -> list[str]:
@@ -131,6 +132,22 @@ def _failures(cases) -> list[str]:
 FINDINGS = (_redundancy, _step1, _crossings, _guard, _global, _best_dokr, _failures)
 
 
+PER_CASE = ("forces", "lengths", "velocities", "accelerations")
+
+
+def _figure_list(figures: list[str], case_ids: list[str]) -> list[str]:
+    """Figures of the whole run first, then one line per case with its four figures."""
+    link = lambda f, text=None: f"[{text or f}](figures/{f})"
+    per_case = {cid: [f for f in figures if f.rsplit(".", 1)[0] in {f"{cid}_{k}" for k in PER_CASE}]
+                for cid in case_ids}
+    taken = {f for fs in per_case.values() for f in fs}
+    lines = [f"- {link(f)}" for f in figures if f not in taken]
+    for cid, fs in per_case.items():
+        if fs:
+            lines.append(f"- `{cid}`: " + ", ".join(link(f, f.rsplit(".", 1)[0][len(cid) + 1:]) for f in fs))
+    return lines
+
+
 def report_markdown(summary: dict, figures: list[str], has_table1: bool) -> str:
     cases = summary["cases"]
     lines = [f"# Report: scenario `{summary['scenario']['name']}`", "",
@@ -142,7 +159,7 @@ def report_markdown(summary: dict, figures: list[str], has_table1: bool) -> str:
         for paragraph in finding(cases):
             lines += [paragraph, ""]
     if figures:
-        lines += ["## Figures", ""] + [f"- [{f}](figures/{f})" for f in figures] + [""]
+        lines += ["## Figures", ""] + _figure_list(figures, [c["case"] for c in cases]) + [""]
     return "\n".join(lines)
 
 

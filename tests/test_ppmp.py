@@ -180,6 +180,8 @@ def test_table1_run_global_every_combination(table1_run):
         g, pp = cases[f"global_fixed-{tag}"], cases[f"ppmp_fixed-{tag}"]
         assert g["status"] == "ok", (tag, g["status"], g["message"])
         assert g["singularity_crossings"] == 0
+        # no dip through det(J2) = 0 within a step either: the force between poses stays of the same order
+        assert g["max_force_between_steps_N"] < 1.5 * g["max_force_N"], (tag, g["max_force_between_steps_N"])
         _check_csv(g, out)
         if pp["status"] == "ok" and pp["singularity_crossings"] == 0:
             assert g["max_force_N"] <= pp["max_force_N"] + 1e-6, tag
