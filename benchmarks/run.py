@@ -185,22 +185,30 @@ def bench_global(repeats: int) -> None:
                 "solution; `build_s`: symbolic construction and the creation of the nlpsol instances.")
 
 
+#: Wall-time budget of one solve in the formulations suite: cold starts can run for many minutes.
+FORMULATION_WALL_S = 60.0
+
+
 def bench_formulations(repeats: int) -> None:
     """Condensed versus lifted, none fixed: from the DP start (warm) and from poor starts (cold)."""
-    from prpr_nlp.dp_initialiser import dp_paths
+    from prpr_nlp.dp_initialiser import dp_paths, within_speed_limit
     from prpr_nlp.results import max_force, pose_table, singularity_crossings
     from prpr_nlp.whole_trajectory import WholeTrajectoryNLP
 
     sc, tr, F, model = _seed()
     man, s = sc.manipulator, sc.solver
-    dp = dp_paths(model, tr, F, (), man.stroke_m, man.max_speed_m_s, s["dp_grid_m"], s["guard_margin"], 2)
+    dp = dp_paths(model, tr, F, (), man.stroke_m, man.max_speed_m_s, s["dp_grid_m"], s["guard_margin"], 2,
+                  s["max_leg_swing_deg"])
     sign, (dp_rho, _) = min(dp.items(), key=lambda kv: kv[1][1])
+    dp_rho = within_speed_limit(dp_rho, tr.dt, man.max_speed_m_s, ())
     starts = {"dp (warm)": (dp_rho, True), "constant 0.15 m (cold)": (np.full((tr.n_poses, 3), 0.15), False),
               "constant 0.25 m (cold)": (np.full((tr.n_poses, 3), 0.25), False)}
     rows = []
     for form in ("condensed", "lifted"):
         t0 = time.perf_counter()
-        nlp = WholeTrajectoryNLP(model, (), tr, F, man.stroke_m, man.max_speed_m_s, s["guard_margin"], form, "none")
+        nlp = WholeTrajectoryNLP(model, (), tr, F, man.stroke_m, man.max_speed_m_s, s["guard_margin"], form, "none",
+                                 {"ipopt.max_iter": 3000, "ipopt.max_wall_time": FORMULATION_WALL_S},
+                                 s["max_leg_swing_deg"])
         nlp.solver(True), nlp.solver(False)
         build = time.perf_counter() - t0
         for label, (rho0, warm) in starts.items():
@@ -215,7 +223,9 @@ def bench_formulations(repeats: int) -> None:
     write_table("formulations", "Condensed versus lifted (none fixed, stage 1)",
                 ["formulation", "start", "variables", "constraints", "build_s", "ipopt", "iterations",
                  "solve_median_s", "solve_min_s", "solve_max_s", "max_N", "crossings"], rows,
-                f"{repeats} solve(s) each; the sign of det(J2) is the DP's best.")
+                f"{repeats} solve(s) each, at most {FORMULATION_WALL_S:.0f} s and 3,000 iterations per solve; the "
+                "sign of det(J2) is the DP's best. Warm: IPOPT's warm-start options from the DP path; cold: "
+                "IPOPT's defaults from a constant start.")
 
 
 SCALING_POSES = (101, 201, 401, 801, 1601, 3201)
@@ -270,29 +280,51 @@ def _scale_one(method: str, poses: int, repeats: int) -> dict:
     return out
 
 
+SCALING_HEADER = ["method", "poses", "initialiser_s", "build_s", "solve_s", "iterations", "s_per_iteration",
+                  "peak_rss_MiB", "status"]
+
+
 def bench_scaling(repeats: int, poses=SCALING_POSES) -> None:
     """Build and solve time and peak memory of ppmp (a step-2 pass) and global against the poses."""
-    rows, fits = [], []
+    rows = []
     for method in ("ppmp", "global"):
-        series = []
         for n in poses:
             p = subprocess.run([sys.executable, str(Path(__file__).resolve()), "_scale_one", method, str(n),
                                 "--repeats", str(repeats)], capture_output=True, text=True, cwd=ROOT, check=True)
             r = json.loads(p.stdout.strip().splitlines()[-1])
-            series.append(r)
             rows.append([method, n, r.get("initialiser_s", 0.0), r["build_s"], r["solve_s"], r["iterations"],
                          r["solve_s"] / max(r["iterations"], 1), r["peak_rss_MiB"], r["status"]])
             print(rows[-1], file=sys.stderr, flush=True)
-        x = np.log([r["poses"] for r in series])
-        for key in ("build_s", "solve_s", "peak_rss_MiB") + (("initialiser_s",) if method == "global" else ()):
-            fits.append(f"`{method}` {key}: N^{np.polyfit(x, np.log([r[key] for r in series]), 1)[0]:.2f}")
-    write_table("scaling", "Scaling with the number of poses (the seed spiral, none fixed)",
-                ["method", "poses", "initialiser_s", "build_s", "solve_s", "iterations", "s_per_iteration",
-                 "peak_rss_MiB", "status"], rows,
+    scaling_table(rows, repeats)
+
+
+def _exponent(rows, key) -> float:
+    """Least-squares slope of log(key) against log(poses)."""
+    j = SCALING_HEADER.index(key)
+    x, y = zip(*[(r[1], r[j]) for r in rows if r[j] > 0])
+    return float(np.polyfit(np.log(x), np.log(y), 1)[0])
+
+
+def scaling_table(rows, repeats) -> None:
+    """The scaling table and its fitted exponents, said in words where growth is not about linear."""
+    fits, verdicts = [], []
+    for method in ("ppmp", "global"):
+        mine = [r for r in rows if r[0] == method]
+        keys = ["build_s", "solve_s", "iterations", "s_per_iteration", "peak_rss_MiB"]
+        keys += ["initialiser_s"] if method == "global" else []
+        e = {k: _exponent(mine, k) for k in keys}
+        fits.append(f"`{method}`: " + ", ".join(f"{k} N^{v:.2f}" for k, v in e.items()))
+        if e["solve_s"] > 1.2:
+            verdicts.append(f"`{method}` solve time grows faster than linearly (N^{e['solve_s']:.2f}): iterations "
+                            f"grow as N^{e['iterations']:.2f} and the time per iteration as "
+                            f"N^{e['s_per_iteration']:.2f}.")
+        else:
+            verdicts.append(f"`{method}` solve time grows about linearly or slower (N^{e['solve_s']:.2f}).")
+    write_table("scaling", "Scaling with the number of poses (the seed spiral, none fixed)", SCALING_HEADER, rows,
                 f"Each row a fresh process; solve time the median of {repeats} run(s). `ppmp`: one step-2 pass from "
                 "the printed start (step 1 is repeated passes); `global`: the DP initialiser, then one warm stage-1 "
                 "IPOPT solve from its best path. Fitted growth exponents (least squares on log-log): "
-                + "; ".join(fits) + ".")
+                + "; ".join(fits) + ". " + " ".join(verdicts))
 
 
 SUITES = {"step2": bench_step2, "table1": bench_table1, "global": bench_global, "formulations": bench_formulations,
@@ -301,12 +333,18 @@ SUITES = {"step2": bench_step2, "table1": bench_table1, "global": bench_global, 
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("suite", choices=[*SUITES, "all", "_scale_one"])
+    p.add_argument("suite", choices=[*SUITES, "all", "_scale_one", "_scaling_table"])
     p.add_argument("args", nargs="*", help=argparse.SUPPRESS)
     p.add_argument("--repeats", type=int, default=None, help="runs per figure (default: 11 for step2, 1 else)")
     args = p.parse_args(argv)
     if args.suite == "_scale_one":  # internal: one scaling measurement in its own process
         print(json.dumps(_scale_one(args.args[0], int(args.args[1]), args.repeats or 1)))
+        return 0
+    if args.suite == "_scaling_table":  # internal: the table again from benchmarks/results/scaling.csv
+        with open(OUT / "scaling.csv", newline="") as fh:
+            body = list(csv.reader(fh))[1:]
+        rows = [[r[0], int(r[1]), *map(float, r[2:5]), int(r[5]), *map(float, r[6:8]), r[8]] for r in body]
+        scaling_table(rows, args.repeats or 1)
         return 0
     for name in SUITES if args.suite == "all" else [args.suite]:
         SUITES[name](args.repeats or (11 if name == "step2" else 1))

@@ -65,7 +65,7 @@ solver:
   threads: 0                    # passes evaluated in parallel (0: every core)
   singularity_guard: false      # default of the cases' singularity_guard
   guard_margin: 0.002           # |det(J2)| kept above this when guarded, and by global
-  formulation: condensed        # global: tau2 = J2^-T F as an expression, or lifted (tau2 variables)
+  formulation: lifted           # global: tau2 variables with J2^T tau2 = F (or condensed: tau2 = J2^-T F)
   dp_grid_m: 0.014              # global: cell of the dynamic-programming initialiser
   global_refine: 2              # global: best starts refined by IPOPT
   global_ppmp_step1: false      # global: also start from the PPMP's step 1 (slower)

@@ -2,20 +2,22 @@
 
 The base lengths ``rho1`` live on a grid of cell ``h`` over the stroke. A path
 visits one grid point per pose; a held base actuator never moves, a free one moves
-at most ``w_k = round(v dt_k / h)`` cells per step (the velocity limit, rounded to
+at most ``w_k = max(1, round(v dt_k / h))`` cells per step (the velocity limit, rounded to
 the grid) and only so far that its distal leg turns by at most the swing limit of
-the NLP (leg i depends on ``rho_i1`` alone, so the allowed moves stay per axis). The path's cost is the largest ``|tau|`` over its poses, and a grid point
-is allowed at pose ``k`` only if its distal lengths are within the stroke and
+the NLP (leg i depends on ``rho_i1`` alone, so the allowed moves stay per axis).
+The path's cost is the largest ``|tau|`` over its poses, and a grid point is
+allowed at pose ``k`` only if its distal lengths are within the stroke and
 ``s det(J2) >= margin`` for the chosen sign ``s``: every path is
 singularity-consistent by construction.
 
 For this min-max cost Bellman's recursion is
 
-    V_0(x) = c_0(x),    V_k(x) = max(c_k(x), min_{|x' - x| <= w_k} V_{k-1}(x')),
+    V_0(x) = c_0(x),    V_k(x) = max(c_k(x), min_{x' -> x allowed} V_{k-1}(x')),
 
 and the inner minimum over the allowed moves is separable: a minimum along each
-axis in turn, over an ``n_g x n_g`` table of allowed moves. The optimal path is recovered backwards from ``argmin V_{N-1}``. The
-grid and the rounding of the velocity limit make it approximate; the NLP refines it.
+axis in turn, over an ``n_g x n_g`` table of allowed moves. The optimal path is
+recovered backwards from ``argmin V_{N-1}``. The grid and the rounding of the
+velocity limit make it approximate; the NLP refines it.
 """
 
 from __future__ import annotations
@@ -92,8 +94,10 @@ def dp_paths(model: Model, tr, F, fixed, stroke, max_speed: float, cell: float, 
     free = free_indices(fixed)
     N = tr.n_poses
     shape = (n_g, n_g, n_g)
-    # the velocity limit rounded to the grid: a free joint moves round(v dt / h) cells
-    reach = np.round(max_speed * np.asarray(tr.dt) / h) * h
+    # the velocity limit rounded to the grid: a free joint moves round(v dt / h) cells, and at
+    # least one (else short steps, early on the spiral or with many poses, would freeze it;
+    # within_speed_limit then brings the path back within the limit)
+    reach = np.maximum(1, np.round(max_speed * np.asarray(tr.dt) / h)) * h
     allowed = transitions(leg_directions(model, tr, F, g), g, reach, free, np.cos(np.radians(max_leg_swing_deg)))
     V = {s: np.empty((N, *shape)) for s in (1.0, -1.0)}
     for k in range(N):

@@ -24,8 +24,8 @@ import numpy as np
 
 from . import ppmp
 from .dp_initialiser import dp_paths, within_speed_limit
-from .results import (Solution, energy, feasibility_violation, max_force, pose_table, segment_forces,
-                      singularity_crossings)
+from .results import (Solution, actuator_arrays, energy, feasibility_violation, max_force, pose_table,
+                      segment_forces, singularity_crossings)
 from .runner import solver_threads
 from .whole_trajectory import WholeTrajectoryNLP
 
@@ -98,6 +98,15 @@ def _unsuccessful(ipopt_status: str) -> str:
     return f"ipopt failed ({ipopt_status}): best feasible solution kept"
 
 
+def _stage2_objective(model, tr, F, rho1, kind: str) -> float:
+    """What stage 2 minimises, through the model: the energy, or the mean ``tau^T tau``."""
+    steps = pose_table(model, tr, F, rho1)
+    if kind == "energy":
+        return energy(steps)
+    _, tau = actuator_arrays(steps)
+    return float(np.sum(tau ** 2) / tau.shape[0])
+
+
 def run_global(scenario, case, model, tr, F) -> Solution:
     s = scenario.solver
     margin = s["guard_margin"]
@@ -156,14 +165,17 @@ def run_global(scenario, case, model, tr, F) -> Solution:
         r2, _, st2 = nlp.solve(rho1, sg, stage=1, t_cap=cap, warm=True, max_iter=s["stage2_max_iter"])
         res2 = _check(model, tr, F, r2, scenario, margin)
         e2 = None if res2 is None else energy(pose_table(model, tr, F, r2))
-        keep = res2 is not None and res2[0] <= cap + 1e-6
+        # kept only if it improves stage 2's own objective
+        keep = res2 is not None and res2[0] <= cap + 1e-6 and (
+            _stage2_objective(model, tr, F, r2, s["second_stage"]) < _stage2_objective(model, tr, F, rho1,
+                                                                                       s["second_stage"]))
         stats["stage2"] = {"objective": s["second_stage"], "ipopt": st2["return_status"],
                            "iterations": st2["iterations"], "solve_s": st2["solve_s"],
                            "N": None if res2 is None else res2[0], "energy_J": e2, "kept": keep}
         if keep:
             rho1 = r2
         message += (f"; stage 2 ({s['second_stage']}, IPOPT {st2['return_status']} after {st2['iterations']} "
-                    f"iterations) {'kept' if keep else 'not kept: infeasible or above the force cap'}")
+                    f"iterations) {'kept' if keep else 'not kept: infeasible, above the force cap or no cheaper'}")
     stats["final_solve_s"] = next((x["solve_s"] for x in tried if f"ipopt[{x['start']}]" == label), 0.0)
     return Solution(rho1=rho1, status=status, message=message, stats=stats)
 

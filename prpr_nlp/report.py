@@ -44,8 +44,8 @@ def _redundancy(cases) -> list[str]:
         return []
     return [f"**Redundancy pays.** The non-redundant 3-RPR needs {rpr['max_force_N']:.1f} N along this trajectory. "
             f"The best 3-PRPR result that never jumps a singularity, `{best['case']}` ({best['method']}; "
-            f"{_label(best['fixed'])}), needs {best['max_force_N']:.1f} N: {_pct(best['max_force_N'], rpr['max_force_N']):.1f} % "
-            f"less, with an energy of {best['energy_J']:.1f} J against {rpr['energy_J']:.1f} J."]
+            f"{_label(best['fixed'])}), needs {best['max_force_N']:.1f} N: "
+            f"{_pct(best['max_force_N'], rpr['max_force_N']):.1f} % less, with an energy of {best['energy_J']:.1f} J against {rpr['energy_J']:.1f} J."]
 
 
 def _step1(cases) -> list[str]:

@@ -155,7 +155,7 @@ SOLVER_KEYS = {
     # ppmp-initial-pose: grid of local solves per axis at pose 0
     "initial_pose_grid": (_num(integer=True, lo=1, hi=50), 5),
     # whole-trajectory NLP (whole_trajectory.py)
-    "formulation": (_choice("condensed", "lifted"), "condensed"),
+    "formulation": (_choice("condensed", "lifted"), "lifted"),
     "dp_grid_m": (_num(positive=True, hi=0.1), 0.014),  # cell of the dynamic-programming initialiser
     "second_stage": (_choice("energy", "tau2", "none"), "energy"),
     "force_slack": (_num(nonneg=True, hi=1.0), 0.005),  # second stage keeps max force <= (1 + slack) t*

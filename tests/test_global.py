@@ -64,6 +64,27 @@ def test_dp_paths_are_singularity_consistent_and_track_the_grid():
         assert max_force(steps) == pytest.approx(value, rel=1e-9)  # the DP's value is the path's max force
         fixed = within_speed_limit(rho1, tr.dt, 0.15, ())
         assert np.all(np.abs(np.diff(fixed, axis=0)) <= 0.15 * tr.dt[:, None] + 1e-12)
+        # no leg turns by 90 degrees or more between poses: d_i(k) . d_i(k+1) >= 0
+        ev = model.evaluate(tr.P, tr.phi, rho1, F)
+        d = ev["B"] - ev["A"]
+        assert np.all(np.sum(d[1:] * d[:-1], axis=1) >= -1e-15)
+
+
+def test_nlp_keeps_every_leg_turn_below_the_swing_limit():
+    """The NLP's leg-swing constraint, checked through the model on the solution."""
+    sc = S.from_dict(_short(61) | {"cases": [{"method": "global"}]})
+    tr = sc.build_trajectory()
+    F = sc.build_wrench(tr)
+    model = Model(sc.manipulator.geometry)
+    (sign, (rho0, _)), *_ = sorted(dp_paths(model, tr, F, (), (0.01, 0.29), 0.15, 0.02, 0.002, 1, 30.0).items(),
+                                    key=lambda kv: kv[1][1])
+    nlp = WholeTrajectoryNLP(model, (), tr, F, (0.01, 0.29), 0.15, 0.002, "lifted", "none", None, 30.0)
+    rho1, _, st = nlp.solve(within_speed_limit(rho0, tr.dt, 0.15, ()), sign, warm=True)
+    assert st["success"], st
+    ev = model.evaluate(tr.P, tr.phi, rho1, F)
+    d = ev["B"] - ev["A"]
+    cos = np.sum(d[1:] * d[:-1], axis=1) / (ev["rho2"][1:] * ev["rho2"][:-1])
+    assert cos.min() >= np.cos(np.radians(30.0)) - 1e-6
 
 
 def test_nlp_never_returns_worse_than_a_feasible_start():
