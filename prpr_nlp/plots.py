@@ -21,9 +21,7 @@ from __future__ import annotations
 
 import json
 import math
-import os
 from pathlib import Path
-import tempfile
 
 import matplotlib
 
@@ -38,7 +36,7 @@ from .dokr import DOKR_COMBINATIONS, fixed_tag, free_indices  # noqa: E402
 from .exceptions import ScenarioError  # noqa: E402
 from .model import PRPR, RPR, Geometry, Model  # noqa: E402
 from .paper import TABLE1  # noqa: E402
-from .results import CSV_COLUMNS, read_steps_csv  # noqa: E402
+from .results import CSV_COLUMNS, atomic_path, read_steps_csv  # noqa: E402
 
 FORMATS = ("png", "pdf")
 DPI = 120
@@ -129,16 +127,11 @@ def _nrows(steps) -> int:
 
 def _save(fig: Figure, path: Path, fmt: str) -> Path:
     """Write atomically (temporary file in the same folder, then rename) and close."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=f".{fmt}")
-    os.close(fd)
     try:
-        fig.savefig(tmp, format=fmt, dpi=DPI)
-        os.replace(tmp, path)
+        with atomic_path(path, f".{fmt}") as tmp:
+            fig.savefig(tmp, format=fmt, dpi=DPI)
     finally:
         plt.close(fig)
-        if os.path.exists(tmp):
-            os.unlink(tmp)
     return path
 
 
@@ -721,21 +714,15 @@ def animate_case(summary: dict, case: dict, steps: dict, path: Path, max_frames:
         text.set_text(f"pose k = {k}, t = {steps['t_s'][k]:.2f} s\nmax |force| = {np.nanmax(np.abs(tau[k])):.1f} N")
         return moving
 
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".gif")
-    os.close(fd)
     try:
         # PillowWriter driven directly: one draw per frame (Animation.save draws each frame twice)
         writer = animation.PillowWriter(fps=12)
-        with writer.saving(fig, tmp, GIF_DPI):
+        with atomic_path(path, ".gif") as tmp, writer.saving(fig, tmp, GIF_DPI):
             for m in range(len(ks)):
                 update(m)
                 writer.grab_frame()
-        os.replace(tmp, path)
     finally:
         plt.close(fig)
-        if os.path.exists(tmp):
-            os.unlink(tmp)
     return path
 
 

@@ -58,9 +58,13 @@ def _worker_init(threads: int) -> None:
     os.environ["PRPR_NLP_THREADS"] = str(threads)
 
 
+#: Models built in this worker process, reused by its later cases (as a serial run does).
+_WORKER_MODELS: dict = {}
+
+
 def _run_one(scenario, case):
     tr = scenario.build_trajectory()
-    return run_case(scenario, case, tr, scenario.build_wrench(tr))
+    return run_case(scenario, case, tr, scenario.build_wrench(tr), _WORKER_MODELS)
 
 
 def run_cases(scenario, cases, tr, F, jobs: int, on_result) -> None:

@@ -89,7 +89,8 @@ def _many_cases(tmp_path, n=6):
     d = spiral_dict(41)
     d["cases"] = [{"id": f"c{j}", "method": "ppmp", "initial": "given",
                    "initial_rho1_m": [0.054 + 0.01 * j, 0.202, 0.290]} for j in range(n)]
-    d["cases"].append({"id": "last", "method": "ppmp-initial-pose"})
+    # a slower case last, so that the signal always finds work unfinished
+    d["cases"].append({"id": "last", "method": "global", "fixed": ["11", "21"]})
     return write_yaml(tmp_path / "many.yaml", d)
 
 
