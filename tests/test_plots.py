@@ -76,7 +76,10 @@ def test_run_with_plots_writes_every_figure(run):
         assert 2 <= im.n_frames <= plots.MAX_FRAMES and im.size[0] >= 400
     # run's own messages are kept; the figures add one line
     err = p.stderr.splitlines()
-    assert err[0].startswith("[1/4] rpr_evaluate: ok") and err[-2] == f"wrote {out}/summary.json"
+    # one progress line per case, in the order cases finish (with --jobs, not the scenario's order)
+    progress = sorted(line for line in err if line.startswith("["))
+    assert len(progress) == 4 and progress[0].startswith("[1/4] rpr_evaluate: ok")
+    assert err[-2] == f"wrote {out}/summary.json"
     assert err[-1] == f"wrote {len(EXPECTED)} figures to {out}/figures"
 
 
