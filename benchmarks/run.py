@@ -102,20 +102,22 @@ def bench_step2(repeats: int) -> None:
                 "with an IPOPT nlpsol per pose in a Python loop (one run).")
 
 
-def _case_row(c) -> list:
-    """One case of a summary: the figures of the per-method table."""
-    st = c["stats"]
-    build = st.get("build_s", 0.0)
-    solve = st.get("final_solve_s", st.get("step1_wall_s", 0.0) + st.get("step2_wall_s", 0.0))
+def _case_row(runs, j) -> list:
+    """Case ``j`` of serial runs of the same scenario: its figures (the same in every run)
+    and its times, the median over the runs with the wall time's min and max."""
+    c, st = runs[-1][j], runs[-1][j]["stats"]
     iters = (sum(x["iterations"] for x in st["starts"]) if "starts" in st else st.get("iterations", 0))
+    times = lambda f: statistics.median(f(r[j]["stats"]) for r in runs)
+    build = times(lambda st: st.get("build_s", 0.0))
+    solve = times(lambda st: st.get("final_solve_s", st.get("step1_wall_s", 0.0) + st.get("step2_wall_s", 0.0)))
     return [c["case"], c["method"], fixed_tag(c["fixed"]), c["status"], c["max_force_N"],
             c["max_force_between_steps_N"], c["energy_J"], c["singularity_crossings"], build, solve, iters,
-            c["wall_s"]]
+            *_median_min_max([r[j]["wall_s"] for r in runs])]
 
 
 def bench_table1(repeats: int) -> None:
     """The whole seed scenario from the command line: wall time with --jobs 1 and 2, and per case every figure."""
-    rows, cases = [], None
+    rows, serial = [], None
     first = {}
     for methods in ("ppmp,ppmp-initial-pose,evaluate,global",):
         for jobs in ("1", "2"):
@@ -129,6 +131,7 @@ def bench_table1(repeats: int) -> None:
                     walls.append(time.perf_counter() - t0)
                     runs.append(json.loads((Path(tmp) / "summary.json").read_text())["cases"])
             cases = runs[-1]
+            serial = serial or runs  # per-case times from the --jobs 1 runs: no other case shares the cores
             key = lambda r: [(c["case"], c["max_force_N"], c["energy_J"], c["initial_rho1_m"]) for c in r]
             first.setdefault(methods, key(runs[0]))
             same = all(key(r) == first[methods] for r in runs)  # across repeats and across --jobs
@@ -144,8 +147,10 @@ def bench_table1(repeats: int) -> None:
                 "own wall times (initialiser, build, solves, stage 2).")
     write_table("methods", "Per method and DOKR combination (configs/spiral.yaml, every case)",
                 ["case", "method", "fixed", "status", "max_N", "between_steps_N", "energy_J", "crossings",
-                 "build_s", "solve_s", "iterations", "wall_s"], [_case_row(c) for c in cases],
-                "From the last run above. `solve_s`: global, the stage-1 IPOPT solve kept; ppmp, step 1 plus the "
+                 "build_s", "solve_s", "iterations", "wall_median_s", "wall_min_s", "wall_max_s"],
+                [_case_row(serial, j) for j in range(len(serial[-1]))],
+                f"The --jobs 1 runs above ({repeats}): forces, energies and iterations are the same in each; times "
+                "are medians. `solve_s`: global, the stage-1 IPOPT solve kept; ppmp, step 1 plus the "
                 "final step-2 pass. `iterations`: global, IPOPT's stage-1 iterations; ppmp, Newton iterations "
                 "of the final pass.")
 
@@ -335,7 +340,7 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("suite", choices=[*SUITES, "all", "_scale_one", "_scaling_table"])
     p.add_argument("args", nargs="*", help=argparse.SUPPRESS)
-    p.add_argument("--repeats", type=int, default=None, help="runs per figure (default: 11 for step2, 1 else)")
+    p.add_argument("--repeats", type=int, default=None, help="runs per figure (default: 11 for step2, 3 else)")
     args = p.parse_args(argv)
     if args.suite == "_scale_one":  # internal: one scaling measurement in its own process
         print(json.dumps(_scale_one(args.args[0], int(args.args[1]), args.repeats or 1)))
@@ -347,7 +352,7 @@ def main(argv=None) -> int:
         scaling_table(rows, args.repeats or 1)
         return 0
     for name in SUITES if args.suite == "all" else [args.suite]:
-        SUITES[name](args.repeats or (11 if name == "step2" else 1))
+        SUITES[name](args.repeats or (11 if name == "step2" else 3))
     return 0
 
 

@@ -70,7 +70,8 @@ solver:
   global_refine: 2              # global: best starts refined by IPOPT
   global_ppmp_step1: false      # global: also start from the PPMP's step 1 (slower)
   ipopt_max_iter: 500           # global: IPOPT budget per stage-1 solve
-  ipopt_max_wall_s: 30          # global: wall-time budget per IPOPT solve
+  ipopt_max_wall_s: 600         # global: wall-time safety net per IPOPT solve (binding, it makes
+                                #   results depend on the machine's speed; the iteration budgets do not)
   second_stage: energy          # global: then minimise energy (or tau2, or none)
   force_slack: 0.005            # global stage 2 keeps the max force within 0.5 % of stage 1
   stage2_max_iter: 200          # global: IPOPT budget of stage 2

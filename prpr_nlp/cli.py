@@ -101,6 +101,16 @@ def _on_signal(signum, frame):
     raise KeyboardInterrupt  # handled like Ctrl-C: write what finished, exit 130
 
 
+def _check_writable(out: Path, option: str) -> None:
+    """Before any solve: the results folder is, or can be made, a writable folder."""
+    nearest = next(p for p in (out, *out.parents) if p.exists() or p == Path(p.anchor))
+    if not nearest.is_dir():
+        problem = "is a file, not a folder" if nearest == out else f"lies under a file ({nearest})"
+        raise ScenarioError(option, problem, str(out))
+    if not os.access(nearest, os.W_OK | os.X_OK):
+        raise ScenarioError(option, f"cannot write into {nearest}", str(out))
+
+
 def cmd_run(args) -> int:
     from .report import write_report
     from .results import CaseResult, write_case_csv, write_summary, write_table1
@@ -111,6 +121,7 @@ def cmd_run(args) -> int:
     if args.jobs is not None and args.jobs < 1:
         raise ScenarioError("--jobs", "must be at least 1", args.jobs)
     out = Path(args.resume if args.resume is not None else args.out)
+    _check_writable(out, "--resume" if args.resume is not None else "--out")
     done = _resumable(out, scenario) if args.resume is not None else {}
     tr = scenario.build_trajectory()
     F = scenario.build_wrench(tr)

@@ -1,23 +1,31 @@
 """A global initialiser for the whole-trajectory NLP: dynamic programming on a grid.
 
-The base lengths ``rho1`` live on a grid of cell ``h`` over the stroke. A path
-visits one grid point per pose; a held base actuator never moves, a free one moves
-at most ``w_k = max(1, round(v dt_k / h))`` cells per step (the velocity limit, rounded to
-the grid) and only so far that its distal leg turns by at most the swing limit of
-the NLP (leg i depends on ``rho_i1`` alone, so the allowed moves stay per axis).
-The path's cost is the largest ``|tau|`` over its poses, and a grid point is
-allowed at pose ``k`` only if its distal lengths are within the stroke and
-``s det(J2) >= margin`` for the chosen sign ``s``: every path is
-singularity-consistent by construction.
+The base lengths ``rho1`` live on a grid of cell ``h`` over the stroke, and the
+path is decided at *knots*: pose 0, then each pose at which the time ``T`` since
+the previous knot lets a base joint move at least one cell (``v T >= h``), and the
+last pose. Between knots the path is linear in time. With many poses a step allows
+far less than one cell of motion; deciding the path at every pose would then make
+it move a whole cell per step, several times too fast (seen at 3,201 poses: 417
+IPOPT iterations from such a path, 61 from the knot path).
 
-For this min-max cost Bellman's recursion is
+A held base actuator never moves; a free one moves at most ``w = floor(v T / h)``
+cells between knots (the velocity limit rounded down to the grid: the path, linear
+between knots, is within the limit at every step) and only so far that
+its distal leg turns by at most the swing limit of the NLP (leg i depends on
+``rho_i1`` alone, so the allowed moves stay per axis). A knot stands for the
+poses nearest to it (:func:`knot_windows`): its grid point is charged the largest
+``|tau|`` over them, and allowed only if its distal lengths are within the stroke
+and ``s det(J2) >= margin`` (for the chosen sign ``s``) at each of them.
+
+For this min-max cost Bellman's recursion over the knots ``k`` is
 
     V_0(x) = c_0(x),    V_k(x) = max(c_k(x), min_{x' -> x allowed} V_{k-1}(x')),
 
 and the inner minimum over the allowed moves is separable: a minimum along each
 axis in turn, over an ``n_g x n_g`` table of allowed moves. The optimal path is
-recovered backwards from ``argmin V_{N-1}``. The grid and the rounding of the
-velocity limit make it approximate; the NLP refines it.
+recovered backwards from ``argmin V``. The grid, the rounding and the poses between
+knots make it approximate; the candidates are checked at every pose and the NLP
+refines them.
 """
 
 from __future__ import annotations
@@ -76,12 +84,37 @@ def _min_over_moves(V: np.ndarray, axis: int, allowed: np.ndarray) -> np.ndarray
     return np.moveaxis(out.reshape(Vt.shape), 0, axis)
 
 
+def knot_poses(dt: np.ndarray, max_speed: float, cell: float) -> np.ndarray:
+    """Pose 0, then every pose reached at least ``cell / max_speed`` after the previous
+    knot; the last pose ends the last interval (a short remainder joins the one before)."""
+    knots, elapsed = [0], 0.0
+    for k, step in enumerate(dt, start=1):
+        elapsed += step
+        if max_speed * elapsed >= cell * (1 - 1e-9):
+            knots.append(k)
+            elapsed = 0.0
+    last = len(dt)
+    if knots[-1] != last:
+        if len(knots) > 1:
+            knots[-1] = last
+        else:
+            knots.append(last)
+    return np.asarray(knots)
+
+
+def knot_windows(knots: np.ndarray) -> np.ndarray:
+    """Edges of the poses nearest to each knot: knot ``k`` stands for the poses
+    ``edges[k] <= j < edges[k + 1]`` (a pose midway goes to the later knot)."""
+    return np.concatenate([[0], (knots[:-1] + knots[1:]) // 2 + 1, [knots[-1] + 1]])
+
+
 def dp_paths(model: Model, tr, F, fixed, stroke, max_speed: float, cell: float, margin: float,
              threads: int = 1, max_leg_swing_deg: float = 90.0):
     """The min-max path on the grid for each sign of det(J2).
 
     Returns ``{sign: (rho1 (N, 3), value)}`` for the signs (+1, -1) that have an
-    allowed path.
+    allowed path: ``rho1`` at every pose (linear in time between the knots) and
+    ``value`` its largest force over the knots.
     """
     lo, hi = stroke
     n_g = max(2, int(round((hi - lo) / cell)) + 1)
@@ -92,19 +125,31 @@ def dp_paths(model: Model, tr, F, fixed, stroke, max_speed: float, cell: float, 
     f = cost_function(model, stroke)
     cost = f.map(n_s, "thread", threads) if threads > 1 else f.map(n_s)
     free = free_indices(fixed)
-    N = tr.n_poses
+    knots = knot_poses(np.asarray(tr.dt), max_speed, h)
+    kt, kF = tr.subset(knots), np.asarray(F)[knots]  # the trajectory and wrench at the knots
+    N = kt.n_poses
     shape = (n_g, n_g, n_g)
-    # the velocity limit rounded to the grid: a free joint moves round(v dt / h) cells, and at
-    # least one (else short steps, early on the spiral or with many poses, would freeze it;
-    # within_speed_limit then brings the path back within the limit)
-    reach = np.maximum(1, np.round(max_speed * np.asarray(tr.dt) / h)) * h
-    allowed = transitions(leg_directions(model, tr, F, g), g, reach, free, np.cos(np.radians(max_leg_swing_deg)))
+    # the velocity limit rounded down to the grid (a knot interval allows at least one
+    # cell): the path, linear between knots, is within the limit at every step. Rounding
+    # to the nearest cell overshoots by up to a third, and pulling such a path back
+    # within the limit moved it off a steep ridge of the force (seen: 243 N to 285 N).
+    reach = np.floor(max_speed * kt.dt / h + 1e-9) * h
+    allowed = transitions(leg_directions(model, kt, kF, g), g, reach, free, np.cos(np.radians(max_leg_swing_deg)))
     V = {s: np.empty((N, *shape)) for s in (1.0, -1.0)}
+    F = np.asarray(F)
+    # a knot's grid point stands for the poses nearest to it: it must be allowed, and
+    # is charged its largest force, at each of them (else the path between the knots
+    # runs through forces the DP never saw: seen, 243 N at the knots, 285 N between)
+    edges = knot_windows(knots)
     for k in range(N):
-        c, det = (np.asarray(a).reshape(shape) for a in cost(
-            grid, np.repeat(tr.P[k][:, None], n_s, 1), tr.phi[k], np.repeat(F[k][:, None], n_s, 1)))
+        charge = {s: np.full(shape, -np.inf) for s in V}
+        for j in range(edges[k], edges[k + 1]):
+            c, det = (np.asarray(a).reshape(shape) for a in cost(
+                grid, np.repeat(tr.P[j][:, None], n_s, 1), tr.phi[j], np.repeat(F[j][:, None], n_s, 1)))
+            for s in V:
+                charge[s] = np.maximum(charge[s], np.where(s * det >= margin, c, np.inf))
         for s, Vs in V.items():
-            ck = np.where(s * det >= margin, c, np.inf)
+            ck = charge[s]
             if k == 0:
                 Vs[0] = ck
                 continue
@@ -116,7 +161,8 @@ def dp_paths(model: Model, tr, F, fixed, stroke, max_speed: float, cell: float, 
     for s, Vs in V.items():
         value = float(Vs[-1].min())
         if np.isfinite(value):
-            out[s] = (g[_backtrack(Vs, allowed)], value)
+            path = g[_backtrack(Vs, allowed)]
+            out[s] = (np.column_stack([np.interp(tr.t, kt.t, path[:, i]) for i in range(3)]), value)
     return out
 
 

@@ -18,3 +18,33 @@ TABLE1 = (
     ("11, 21 and 31", ("11", "21", "31"), (0.290, 0.290, 0.290), 387, 0.0, 198),
     ("Non-redundant 3-RPR", None, None, 666, -72.1, 666),
 )
+
+#: The seed case study (Section 5.1) that Table 1 belongs to, as resolved scenario sections.
+SEED_CASE_STUDY = {
+    "manipulator": {"base_side_m": 0.3, "platform_side_m": 0.05, "leg_angles_deg": [90.0, 210.0, 330.0],
+                    "stroke_m": [0.01, 0.29], "max_speed_m_s": 0.15},
+    "trajectory": {"kind": "spiral", "center_m": [-0.05, 0.0], "a_m": 0.03, "psi_deg": 75.0, "beta_start_deg": 0.0,
+                   "beta_end_deg": 360.0, "poses": 801, "speed_m_s": 0.005, "phi_deg": 30.0},
+    "wrench": {"kind": "tangential", "force_N": 100.0, "force_sign": 1, "moment_Nm": 10.0},
+}
+
+
+def differences_from_seed(scenario: dict) -> list[str]:
+    """Dotted keys of a resolved scenario whose values differ from the paper's seed case
+    study: where there are any, Table 1's printed values are not comparable."""
+    out = []
+    for section, values in SEED_CASE_STUDY.items():
+        mine = scenario.get(section, {})
+        for key, ref in values.items():
+            got = mine.get(key)
+            same = (got is not None and len(_flat(got)) == len(_flat(ref))
+                    and all(isinstance(a, (int, float)) and abs(a - b) <= 1e-12 if isinstance(b, float) else a == b
+                            for a, b in zip(_flat(got), _flat(ref))))
+            if not same:
+                out.append(f"{section}.{key}")
+        out += [f"{section}.{k}" for k in mine if k not in values]
+    return out
+
+
+def _flat(v):
+    return list(v) if isinstance(v, (list, tuple)) else [v]

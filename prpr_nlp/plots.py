@@ -35,7 +35,7 @@ import numpy as np  # noqa: E402
 from .dokr import DOKR_COMBINATIONS, fixed_tag, free_indices  # noqa: E402
 from .exceptions import ScenarioError  # noqa: E402
 from .model import PRPR, RPR, Geometry, Model  # noqa: E402
-from .paper import TABLE1  # noqa: E402
+from .paper import TABLE1, differences_from_seed  # noqa: E402
 from .results import CSV_COLUMNS, atomic_path, read_steps_csv  # noqa: E402
 
 FORMATS = ("png", "pdf")
@@ -486,6 +486,11 @@ def landscape_figure(summary: dict, primary: dict, steps_of: dict, poses=None, n
 
 # --- comparison with Table 1 ------------------------------------------------------------
 
+#: Bar series in a fixed order, which gives each its colour.
+SERIES_ORDER = ("evaluate (3-RPR)", "evaluate", "ppmp-initial-pose", "ppmp", "ppmp, given start", "global",
+                "ppmp-initial-pose + guard", "ppmp + guard", "ppmp, given start + guard", "evaluate + guard")
+
+
 def _series(c) -> str:
     """Bar series of a case: its method, and how it was started."""
     if c.get("manipulator") == RPR:
@@ -514,9 +519,12 @@ def comparison_figure(summary: dict) -> Figure:
     for c in cases:
         if _series(c) not in series:
             series.append(_series(c))
-    colours = {s: plt.cm.tab10(n % 10) for n, s in enumerate(series)}
+    # one colour per series whatever the scenario runs, so that figures of two runs compare
+    colours = {s: plt.cm.tab10(SERIES_ORDER.index(s) % 10 if s in SERIES_ORDER else (len(SERIES_ORDER) + n) % 10)
+               for n, s in enumerate(series)}
+    differs = differences_from_seed(summary["scenario"])
     paper_rows: dict[str, list] = {}
-    for label, fixed, _start, pN, _red, pJ in TABLE1:
+    for label, fixed, _start, pN, _red, pJ in ([] if differs else TABLE1):  # the paper's values: its case study only
         g = "3-RPR" if fixed is None else fixed_tag(fixed)
         paper_rows.setdefault(g, []).append(("[16]" if label.startswith("Original") else "paper", pN, pJ))
     used = sorted({group_of(c) for c in cases} | set(paper_rows), key=groups.index)
@@ -563,7 +571,7 @@ def comparison_figure(summary: dict) -> Figure:
         ax.set_ylabel(unit)
         ax.grid(True, axis="y", alpha=0.3)
         ax.set_title(f"{title} per combination and method")
-    if "3-RPR" in used:
+    if "3-RPR" in paper_rows:
         axes[1].set_title("Energy per combination and method\n(3-RPR: the paper's 666 J repeats its force, a misprint)")
     handles, labels = [], []
     for ax in axes:
@@ -572,8 +580,12 @@ def comparison_figure(summary: dict) -> Figure:
                 handles.append(h)
                 labels.append(lab)
     fig.legend(handles, labels, loc="outside lower center", ncol=min(4, max(len(labels), 1)), fontsize="small")
-    fig.suptitle(f"Scenario {summary['scenario'].get('name', '')}: every case beside the paper's Table 1 "
-                 "(the paper's values are for the seed case study)")
+    name = summary['scenario'].get('name', '')
+    if differs:
+        fig.suptitle(f"Scenario {name}: every case (not the paper's case study, it differs in "
+                     f"{', '.join(differs[:3])}{', ...' if len(differs) > 3 else ''}: no Table 1 markers)")
+    else:
+        fig.suptitle(f"Scenario {name}: every case beside the paper's Table 1 (the seed case study)")
     return fig
 
 

@@ -64,8 +64,8 @@ def _crossings(cases) -> list[str]:
     bad = [c for c in cases if c["singularity_crossings"] and c["max_force_N"] is not None]
     if not bad:
         ppmp = [c for c in cases if c["method"].startswith("ppmp")]
-        return [f"**No singularity jumped.** None of the {len(ppmp)} PPMP cases changes the sign of det(J2) "
-                "between two poses."] if ppmp else []
+        which = "The PPMP case does not" if len(ppmp) == 1 else f"None of the {len(ppmp)} PPMP cases"
+        return [f"**No singularity jumped.** {which} change the sign of det(J2) between two poses."] if ppmp else []
     worst = max(bad, key=lambda c: c["max_force_between_steps_N"] or 0.0)
     names = ", ".join(f"`{c['case']}`" for c in bad)
     return [f"**Singularities jumped between poses.** {len(bad)} case(s) change the sign of det(J2) between two "

@@ -164,37 +164,74 @@ def segment_forces(model: Model, tr: Trajectory, F, rho1, steps: np.ndarray, sam
     """|tau| max and det(J2) at ``samples`` interior points (endpoints included) of the
     straight segments from pose k to k+1, k in ``steps``: (len(steps), samples + 2) each."""
     u = np.arange(0, samples + 2) / (samples + 1)
-    lerp = lambda X: (X[steps, None] * (1 - u)[None, :, None] + X[steps + 1, None] * u[None, :, None]).reshape(
-        -1, X.shape[1])
+    tau, det = _forces_at(model, tr, F, rho1, np.repeat(steps, u.size), np.tile(u, len(steps)))
+    return tau.reshape(len(steps), -1), det.reshape(len(steps), -1)
+
+
+#: Bisection steps on a segment where det(J2) changes sign: the bracket shrinks to 2^-60 of a step.
+ROOT_STEPS = 60
+#: Golden-section steps refining the largest sample of each segment (the bracket shrinks by 0.618 each).
+PEAK_STEPS = 40
+
+
+def _forces_at(model: Model, tr: Trajectory, F, rho1, steps: np.ndarray, u: np.ndarray):
+    """|tau| max and det(J2) at fraction ``u[j]`` of segment ``steps[j]`` (one point each)."""
+    lerp = lambda X: X[steps] * (1 - u)[:, None] + X[steps + 1] * u[:, None]
     ev = model.evaluate(lerp(tr.P), lerp(tr.phi[:, None])[:, 0], lerp(rho1), lerp(F))
-    tau = np.abs(np.hstack([ev["tau1"], ev["tau2"]])).max(axis=1)
-    return tau.reshape(len(steps), -1), ev["det_J2"].reshape(len(steps), -1)
+    return np.abs(np.hstack([ev["tau1"], ev["tau2"]])).max(axis=1), ev["det_J2"]
 
 
-#: Samples of a step on which det(J2) changes sign, where the force peaks sharply.
-DENSE_SAMPLES = 2048
+def _finite_max(x: np.ndarray) -> float:
+    return float(np.max(x[np.isfinite(x)], initial=0.0))
 
 
 def max_force_between_steps(model: Model, tr: Trajectory, F: np.ndarray, rho1: np.ndarray,
                             samples: int) -> float:
-    """Largest |tau| sampled on the straight segments between consecutive poses.
+    """Largest |tau| along the straight segments between consecutive poses.
 
-    Pose, wrench and base lengths are interpolated linearly; ``samples`` interior
-    points per step, endpoints included, and :data:`DENSE_SAMPLES` on every step
-    where det(J2) changes sign. Catches a singularity crossed between two poses,
-    where the force is large though it is small at both. Near a crossing the true
-    supremum is unbounded; the figure is what the sampling sees.
+    Pose, wrench and base lengths are interpolated linearly. Each segment is sampled
+    at ``samples`` interior points and its endpoints; then the largest sample is
+    refined by a golden-section search between its neighbours, so that a denser
+    sampling finds no more unless the segment has a second, narrow peak. Where
+    det(J2) changes sign between two samples (a singularity crossed between the
+    poses, where the force is small at both) the sign change is bisected to 2^-60 of
+    the step and the force is taken at its ends: the true supremum is unbounded, and
+    the figure, huge, says so.
     """
     n = rho1.shape[0]
     if n < 2:
         return max_force(pose_table(model, tr, F, rho1))
-    tau, det = segment_forces(model, tr, F, rho1, np.arange(n - 1), samples)
-    s = np.sign(det)
-    crossing = np.flatnonzero(np.any(s[:, 1:] * s[:, :-1] <= 0, axis=1))
+    seg = np.arange(n - 1)
+    tau, det = segment_forces(model, tr, F, rho1, seg, samples)
+    tau = np.where(np.isfinite(tau), tau, 0.0)  # det(J2) exactly 0 at a sample: the bisection below reports it
     best = float(np.max(tau))
-    if crossing.size:
-        dense, _ = segment_forces(model, tr, F, rho1, crossing, DENSE_SAMPLES)
-        best = max(best, float(np.max(dense)))
+    du = 1.0 / (samples + 1)
+    # a local peak: golden-section search on [u_j - du, u_j + du] around each segment's largest sample
+    j = np.argmax(tau, axis=1)
+    a, b = np.clip((j - 1) * du, 0, 1), np.clip((j + 1) * du, 0, 1)
+    r = (np.sqrt(5) - 1) / 2
+    for _ in range(PEAK_STEPS):
+        c, d = b - r * (b - a), a + r * (b - a)
+        fc, _ = _forces_at(model, tr, F, rho1, seg, c)
+        fd, _ = _forces_at(model, tr, F, rho1, seg, d)
+        best = max(best, _finite_max(fc), _finite_max(fd))
+        left = fc >= fd
+        a, b = np.where(left, a, c), np.where(left, d, b)
+    # a crossing: bisect the first sign change of det(J2) on each such segment
+    flips = np.sign(det[:, 1:]) * np.sign(det[:, :-1]) <= 0
+    cross = np.flatnonzero(np.any(flips, axis=1))
+    if cross.size:
+        first = np.argmax(flips[cross], axis=1)
+        lo, hi = first * du, (first + 1) * du
+        _, det_lo = _forces_at(model, tr, F, rho1, cross, lo)
+        for _ in range(ROOT_STEPS):
+            mid = (lo + hi) / 2
+            _, det_mid = _forces_at(model, tr, F, rho1, cross, mid)
+            same = np.sign(det_mid) == np.sign(det_lo)
+            lo, hi = np.where(same, mid, lo), np.where(same, hi, mid)
+        for u in (lo, hi):
+            f, _ = _forces_at(model, tr, F, rho1, cross, u)
+            best = max(best, _finite_max(f))
     return best
 
 

@@ -42,7 +42,9 @@ def _num(positive=False, nonneg=False, lo=None, hi=None, integer=False):
         if nonneg and v < 0:
             raise ScenarioError(path, "must not be negative", v)
         if lo is not None and v < lo or hi is not None and v > hi:
-            raise ScenarioError(path, f"must be within [{lo}, {hi}]", v)
+            bound = (f"must be within [{lo}, {hi}]" if lo is not None and hi is not None
+                     else f"must be at least {lo}" if lo is not None else f"must be at most {hi}")
+            raise ScenarioError(path, bound, v)
         return int(v) if integer else float(v)
     return check
 
@@ -163,7 +165,10 @@ SOLVER_KEYS = {
     "global_refine": (_num(integer=True, lo=1, hi=100), 2),  # best starts refined by IPOPT
     "global_ppmp_step1": (_bool, False),  # also start from the full PPMP (step 1) of the combination
     "stage2_max_iter": (_num(integer=True, lo=1, hi=100_000), 200),  # IPOPT budget of the second stage
-    "ipopt_max_wall_s": (_num(positive=True), 30.0),  # per IPOPT solve
+    # per IPOPT solve: a safety net far above the iteration budgets. A wall-time limit that
+    # binds makes the result depend on the machine's speed and load (seen: another optimum
+    # under load with 30 s); the iteration budgets are what make runs repeatable.
+    "ipopt_max_wall_s": (_num(positive=True), 600.0),
     # global: largest turn of a distal leg between two poses; keeps the straight segment
     # between poses away from rho_i2 = 0 and from the det(J2) = 0 it brings
     "max_leg_swing_deg": (_num(positive=True, hi=90.0), 90.0),

@@ -8,7 +8,7 @@ are relative to the row "Original result [16]" of the same column.
 
 from __future__ import annotations
 
-from .paper import TABLE1
+from .paper import TABLE1, differences_from_seed
 
 
 def _fmt(v, nd=1):
@@ -63,6 +63,7 @@ def table1_markdown(summary: dict) -> str:
             "ours: start (m)", "N", "red. %", "J", "crossings", "between-steps N", "status",
             "guarded: N", "red. %", "J", "crossings", "between-steps N", "status"]
     has_global = any(c["method"] == "global" for c in cases)
+    differs = ", ".join(f"`{k}`" for k in differences_from_seed(summary["scenario"]))
     if has_global:
         head += ["global: start (m)", "N", "red. %", "J", "crossings", "between-steps N", "status"]
     lines = ["# Table 1: the paper beside prpr_nlp", "",
@@ -72,6 +73,8 @@ def table1_markdown(summary: dict) -> str:
              "largest force on the straight segments between poses. Reductions are relative to the "
              "\"Original result [16]\" row of the same column. Every number below comes from this run's "
              "summary.json.", "",
+             *([f"**This scenario is not the paper's case study** (it differs in {differs}): the paper's "
+                "columns are printed for reference and do not compare with the others.", ""] if differs else []),
              "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for label, fixed, start, pN, pred, pJ in TABLE1:
         row = [label, "Not applicable" if start is None else ", ".join(f"{x:.3f}" for x in start),

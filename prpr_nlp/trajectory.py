@@ -29,6 +29,11 @@ class Trajectory:
         """(N-1,) time of each step, ``dt_k = t_{k+1} - t_k``."""
         return np.diff(self.t)
 
+    def subset(self, poses) -> "Trajectory":
+        """The poses with these indices, in order, with their own times."""
+        idx = np.asarray(poses)
+        return Trajectory(P=self.P[idx], phi=self.phi[idx], tangent=self.tangent[idx], t=self.t[idx])
+
 
 def _timed(P, tangent, s, phi_rad, speed):
     N = P.shape[0]

@@ -211,4 +211,5 @@ class WholeTrajectoryNLP:
         w = np.asarray(sol["x"]).ravel()
         stats = {"success": bool(st.get("success", False)), "return_status": st.get("return_status", ""),
                  "iterations": int(st.get("iter_count", 0)), "solve_s": wall}
-        return self.rho1_of(w), float(w[nf * N + nh]), stats
+        # IPOPT relaxes bounds by 1e-8 (bound_relax_factor): put the base lengths back on their stroke
+        return np.clip(self.rho1_of(w), *self.stroke), float(w[nf * N + nh]), stats

@@ -7,7 +7,7 @@ import pytest
 
 from conftest import run_cli, spiral_dict, write_yaml
 from prpr_nlp import scenario as S
-from prpr_nlp.dp_initialiser import dp_paths, within_speed_limit
+from prpr_nlp.dp_initialiser import dp_paths, knot_poses, knot_windows, within_speed_limit
 from prpr_nlp.model import Model
 from prpr_nlp.results import max_force, pose_table, read_steps_csv, singularity_crossings
 from prpr_nlp.whole_trajectory import WholeTrajectoryNLP
@@ -57,17 +57,35 @@ def test_dp_paths_are_singularity_consistent_and_track_the_grid():
     F = sc.build_wrench(tr)
     model = Model(sc.manipulator.geometry)
     paths = dp_paths(model, tr, F, (), (0.01, 0.29), 0.15, 0.02, 0.002)
+    knots = knot_poses(tr.dt, 0.15, 0.02)
+    nearest = np.repeat(knots, np.diff(knot_windows(knots)))  # the knot that stands for each pose
+    assert len(knots) < tr.n_poses and nearest.shape == (tr.n_poses,)
     assert paths
     for sign, (rho1, value) in paths.items():
-        steps = pose_table(model, tr, F, rho1)
-        assert np.all(sign * steps["det_J2"] >= 0.002)
-        assert max_force(steps) == pytest.approx(value, rel=1e-9)  # the DP's value is the path's max force
+        held = pose_table(model, tr, F, rho1[nearest])
+        assert np.all(sign * held["det_J2"] >= 0.002)
+        assert max_force(held) == pytest.approx(value, rel=1e-9)  # the DP's value: its knots' largest force
         fixed = within_speed_limit(rho1, tr.dt, 0.15, ())
         assert np.all(np.abs(np.diff(fixed, axis=0)) <= 0.15 * tr.dt[:, None] + 1e-12)
         # no leg turns by 90 degrees or more between poses: d_i(k) . d_i(k+1) >= 0
         ev = model.evaluate(tr.P, tr.phi, rho1, F)
         d = ev["B"] - ev["A"]
         assert np.all(np.sum(d[1:] * d[:-1], axis=1) >= -1e-15)
+
+
+@pytest.mark.parametrize("poses", [41, 801, 3201])
+def test_knots_leave_at_least_one_grid_cell_of_motion(poses):
+    """The DP decides the path where the speed limit allows one cell since the last knot:
+    at 3,201 poses a step allows a quarter of a cell, so most poses are no knot."""
+    tr = S.from_dict(spiral_dict(poses) | {"cases": [{"method": "global"}]}).build_trajectory()
+    knots = knot_poses(tr.dt, 0.15, 0.014)
+    assert knots[0] == 0 and knots[-1] == poses - 1 and np.all(np.diff(knots) >= 1)
+    allowed = 0.15 * np.diff(tr.t[knots])
+    assert allowed.min() >= 0.014 * (1 - 1e-9)
+    # a knot closes its interval at the first pose that allows a cell (the last one may be longer)
+    assert np.all(allowed[:-1] - 0.15 * tr.dt[knots[1:-1] - 1] < 0.014)
+    if poses == 3201:
+        assert len(knots) < poses / 3
 
 
 def test_nlp_keeps_every_leg_turn_below_the_swing_limit():

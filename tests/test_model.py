@@ -7,6 +7,8 @@ import pytest
 
 from prpr_nlp.model import PRPR, RPR, Geometry, Model
 from prpr_nlp import trajectory as T
+from prpr_nlp.results import (max_force, max_force_between_steps, pose_table, segment_forces,
+                              singularity_crossings)
 
 GEO = Geometry()
 
@@ -87,3 +89,29 @@ def test_det_vanishes_and_force_grows_without_bound_at_concurrent_legs():
         forces.append(np.abs(ev["tau2"]).max())
     assert all(b > 5 * a for a, b in zip(forces, forces[1:]))
     assert forces[-1] > 1e5
+
+
+def test_force_between_poses_sees_a_singularity_crossed_within_a_step():
+    """Two poses at one point, base lengths on either side of a concurrent-legs singularity:
+    small forces at both poses, det(J2) changes sign between them, and the figure is huge."""
+    m = Model(GEO, PRPR)
+    P, phi = np.array([0.0, -0.01]), math.radians(30)
+    rho_s = _concurrent_rho1(m, P, phi)
+    tr = T.Trajectory(P=np.array([P, P]), phi=np.full(2, phi), tangent=np.array([[1.0, 0.0]] * 2),
+                      t=np.array([0.0, 1.0]))
+    F = np.array([[0.0, 0.0, 10.0]] * 2)
+    rho1 = np.array([rho_s - 0.004, rho_s + 0.006])
+    steps = pose_table(m, tr, F, rho1)
+    assert singularity_crossings(steps["det_J2"]) == 1
+    assert max_force(steps) < 1e4
+    assert 1e9 < max_force_between_steps(m, tr, F, rho1, 16) < np.inf
+
+
+def test_force_between_poses_is_no_less_than_a_dense_sampling():
+    tr, F = _spiral(41)
+    m = Model(GEO, PRPR)
+    rho1 = np.column_stack([np.linspace(0.05, 0.25, 41), np.full(41, 0.2), np.linspace(0.29, 0.1, 41)])
+    dense, _ = segment_forces(m, tr, F, rho1, np.arange(40), 4096)
+    refined = max_force_between_steps(m, tr, F, rho1, 16)
+    assert refined >= dense.max() * (1 - 1e-9)
+    assert refined <= dense.max() * (1 + 1e-6)  # a maximum on the segments, not beyond them

@@ -14,7 +14,7 @@ import pytest  # noqa: E402
 
 from conftest import run_cli, spiral_dict, write_yaml  # noqa: E402
 from prpr_nlp import plots  # noqa: E402
-from prpr_nlp.paper import TABLE1  # noqa: E402
+from prpr_nlp.paper import SEED_CASE_STUDY, TABLE1  # noqa: E402
 from prpr_nlp.results import read_steps_csv  # noqa: E402
 
 CASES = [
@@ -204,6 +204,11 @@ def test_comparison_bars_are_the_summary(run):
     for c in summary["cases"]:
         assert bars[f"bar_max_force_N_{c['case']}"].get_height() == c["max_force_N"]
         assert bars[f"bar_energy_J_{c['case']}"].get_height() == c["energy_J"]
+    # this short spiral is not the paper's case study: no Table 1 markers, and the title says why
+    assert not [g for g in _by_gid(fig) if g.startswith("paper_")]
+    assert "not the paper's case study, it differs in trajectory." in fig.get_suptitle()
+    plt.close(fig)
+    fig = plots.comparison_figure({**summary, "scenario": {**summary["scenario"], **SEED_CASE_STUDY}})
     paper = _by_gid(fig)
     assert paper["paper_max_force_N_11-21_paper"].get_ydata()[0] == next(r[3] for r in TABLE1 if r[1] == ("11", "21"))
     assert paper["paper_energy_J_none_[16]"].get_ydata()[0] == TABLE1[0][5]

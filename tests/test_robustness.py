@@ -216,3 +216,16 @@ def test_bad_jobs_is_one_line_and_status_2(tmp_path):
     p = run_cli("run", ROOT / "configs" / "spiral.yaml", "--out", out, "--jobs", "0")
     assert p.returncode == 2 and p.stderr.strip() == "error: --jobs: must be at least 1, got 0"
     assert not out.exists()
+
+
+@pytest.mark.parametrize("where,message", [
+    ("file", "error: --out: is a file, not a folder, got '{out}'"),
+    ("under", "error: --out: lies under a file ({file}), got '{out}'"),
+])
+def test_out_on_a_file_is_one_line_and_status_2_before_any_solve(tmp_path, where, message):
+    file = tmp_path / "afile"
+    file.write_text("keep me\n")
+    out = file if where == "file" else file / "sub" / "res"
+    p = run_cli("run", ROOT / "configs" / "spiral.yaml", "--out", out, "--methods", "evaluate")
+    assert p.returncode == 2 and p.stderr.strip() == message.format(out=out, file=file)
+    assert file.read_text() == "keep me\n"
