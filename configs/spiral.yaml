@@ -74,4 +74,4 @@ solver:
                                 #   results depend on the machine's speed; the iteration budgets do not)
   second_stage: energy          # global: then minimise energy (or tau2, or none)
   force_slack: 0.005            # global stage 2 keeps the max force within 0.5 % of stage 1
-  stage2_max_iter: 200          # global: IPOPT budget of stage 2
+  stage2_max_iter: 1000         # global: IPOPT budget of stage 2

@@ -87,6 +87,28 @@ def _starts(scenario, case, model, tr, F, stats):
     return out
 
 
+#: Steps back from stage 2's solution toward stage 1's, tried in turn (see :func:`_within_cap`).
+CAP_BLENDS = (1.0, 1 - 1e-4, 1 - 1e-3, 1 - 1e-2, 0.9, 0.5)
+
+
+def _within_cap(model, tr, F, rho_1, rho_2, scenario, margin: float, cap: float):
+    """The first of ``rho_1 + lam (rho_2 - rho_1)``, lam in :data:`CAP_BLENDS`, that passes
+    :func:`_check` with its max force within ``cap``, its check and lam; ``(None, None, None)`` if none.
+
+    IPOPT meets ``t <= t_cap`` to its tolerance, and the lifted statics to theirs, so the
+    model's force at its solution can exceed the cap by a hair (seen: 1.3e-5 N). ``rho_1``
+    (the stage-1 solution) is within the cap, and a step back toward it removes the excess
+    at almost none of the energy saved. A cap tightened inside the NLP instead made the
+    start infeasible: IPOPT then wandered through its restoration phase for minutes.
+    """
+    for lam in CAP_BLENDS:
+        r = rho_1 + lam * (rho_2 - rho_1)
+        res = _check(model, tr, F, r, scenario, margin)
+        if res and res[0] <= cap:
+            return r, res, lam
+    return None, None, None
+
+
 #: IPOPT verdicts that mean a budget ran out rather than a failure of the problem.
 BUDGET_STATUSES = ("Maximum_Iterations_Exceeded", "Maximum_WallTime_Exceeded", "Maximum_CpuTime_Exceeded")
 
@@ -158,22 +180,28 @@ def run_global(scenario, case, model, tr, F) -> Solution:
         "" if any_success else " (best feasible solution kept: IPOPT converged from no start)")
     if s["second_stage"] != "none":
         # Stage 2 refines a verified optimum within an iteration budget: its last iterate
-        # is kept if it passes the same checks and keeps the force within the cap.
+        # is kept if it passes the same checks and keeps the force within the cap, and a
+        # stage 2 that IPOPT did not solve shows in the status (the solution is still verified).
         # ... and never above the best feasible, consistent start: the result is no worse than it
         best_start = min((c[0] for c in candidates if not c[1].startswith("ipopt[")), default=np.inf)
         cap = min(force * (1 + s["force_slack"]), max(force, best_start))
         r2, _, st2 = nlp.solve(rho1, sg, stage=1, t_cap=cap, warm=True, max_iter=s["stage2_max_iter"])
-        res2 = _check(model, tr, F, r2, scenario, margin)
+        r2, res2, lam = _within_cap(model, tr, F, rho1, r2, scenario, margin, cap)
         e2 = None if res2 is None else energy(pose_table(model, tr, F, r2))
         # kept only if it improves stage 2's own objective
-        keep = res2 is not None and res2[0] <= cap + 1e-6 and (
+        keep = res2 is not None and (
             _stage2_objective(model, tr, F, r2, s["second_stage"]) < _stage2_objective(model, tr, F, rho1,
                                                                                        s["second_stage"]))
         stats["stage2"] = {"objective": s["second_stage"], "ipopt": st2["return_status"],
                            "iterations": st2["iterations"], "solve_s": st2["solve_s"],
-                           "N": None if res2 is None else res2[0], "energy_J": e2, "kept": keep}
+                           "N": None if res2 is None else res2[0], "energy_J": e2, "kept": keep,
+                           "step_toward_stage2": lam}
         if keep:
             rho1 = r2
+        if status == "ok" and not st2["success"]:  # the energy is not at a stage-2 optimum: say so
+            status = (f"budget reached (stage 2, {st2['return_status']}): best feasible solution kept"
+                      if st2["return_status"] in BUDGET_STATUSES else
+                      f"stage 2 failed ({st2['return_status']}): best feasible solution kept")
         message += (f"; stage 2 ({s['second_stage']}, IPOPT {st2['return_status']} after {st2['iterations']} "
                     f"iterations) {'kept' if keep else 'not kept: infeasible, above the force cap or no cheaper'}")
     stats["final_solve_s"] = next((x["solve_s"] for x in tried if f"ipopt[{x['start']}]" == label), 0.0)

@@ -164,7 +164,8 @@ SOLVER_KEYS = {
     "ipopt_max_iter": (_num(integer=True, lo=1, hi=100_000), 500),
     "global_refine": (_num(integer=True, lo=1, hi=100), 2),  # best starts refined by IPOPT
     "global_ppmp_step1": (_bool, False),  # also start from the full PPMP (step 1) of the combination
-    "stage2_max_iter": (_num(integer=True, lo=1, hi=100_000), 200),  # IPOPT budget of the second stage
+    # IPOPT budget of the second stage (the seed spiral's eight combinations: 12 to 571 iterations)
+    "stage2_max_iter": (_num(integer=True, lo=1, hi=100_000), 1000),
     # per IPOPT solve: a safety net far above the iteration budgets. A wall-time limit that
     # binds makes the result depend on the machine's speed and load (seen: another optimum
     # under load with 30 s); the iteration budgets are what make runs repeatable.

@@ -62,6 +62,11 @@ IPOPT_WARM = {"ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-5, "ipop
               "ipopt.bound_push": 1e-6, "ipopt.bound_frac": 1e-6, "ipopt.slack_bound_push": 1e-6,
               "ipopt.slack_bound_frac": 1e-6}
 
+#: Stage 2 starts at a stage-1 optimum with many limits active; IPOPT's adaptive barrier
+#: update then crawls (seen: no convergence in 1,000 iterations, 214 J), the monotone
+#: (Fiacco-McCormick) one converges (242 iterations, 137 J; none fixed, seed spiral).
+IPOPT_STAGE2 = {"ipopt.mu_strategy": "monotone"}
+
 
 class _Constraints:
     """Named groups of constraints ``lb <= g <= ub``, stacked into the NLP's ``g``."""
@@ -163,12 +168,13 @@ class WholeTrajectoryNLP:
         self.n_w, self.n_g = int(w.shape[0]), int(g.shape[0])
         self.build_s = time.perf_counter() - t0
 
-    def solver(self, warm: bool, max_iter: int | None = None) -> ca.Function:
+    def solver(self, warm: bool, max_iter: int | None = None, stage2: bool = False) -> ca.Function:
         """The IPOPT ``nlpsol``, created once per option set and reused for every start."""
-        key = (warm, max_iter)
+        key = (warm, max_iter, stage2)
         if key not in self._solvers:
             t0 = time.perf_counter()
-            opts = {**IPOPT_DEFAULTS, **(IPOPT_WARM if warm else {}), **self.ipopt_options}
+            opts = {**IPOPT_DEFAULTS, **(IPOPT_WARM if warm else {}), **(IPOPT_STAGE2 if stage2 else {}),
+                    **self.ipopt_options}
             if max_iter is not None:
                 opts["ipopt.max_iter"] = max_iter
             self._solvers[key] = ca.nlpsol("global_warm" if warm else "global", "ipopt", self.nlp, opts)
@@ -201,7 +207,7 @@ class WholeTrajectoryNLP:
         """Solve from a start; returns ``(rho1 (N, 3), t, stats)``. ``stats['success']``
         is IPOPT's verdict; the last iterate is returned even when IPOPT failed, so that
         the caller can check it and keep the best feasible one."""
-        solver = self.solver(warm, max_iter)
+        solver = self.solver(warm, max_iter, stage2=stage == 1)
         nf, nh, N = self._n
         t0 = time.perf_counter()
         sol = solver(x0=self.start_vector(rho1_start), p=[sign, stage, t_cap], lbx=self.lbw, ubx=self.ubw,

@@ -38,7 +38,7 @@ def test_global_short_trajectory_beats_or_matches_ppmp(tmp_path, formulation):
     d = _short()
     d["cases"] = [{"method": "global", "fixed": ["31"]}, {"method": "ppmp", "fixed": ["31"], "initial": "given",
                                                           "initial_rho1_m": [0.019, 0.182, 0.290]}]
-    d["solver"].update(formulation=formulation, stage2_max_iter=50)
+    d["solver"].update(formulation=formulation)
     out = tmp_path / "out"
     p = run_cli("run", write_yaml(tmp_path / "s.yaml", d), "--out", out, "--quiet")
     assert p.returncode == 0, p.stderr

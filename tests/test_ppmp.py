@@ -183,7 +183,12 @@ def test_table1_run_global_every_combination(table1_run):
         # no dip through det(J2) = 0 within a step either: the force between poses stays of the same order
         assert g["max_force_between_steps_N"] < 1.5 * g["max_force_N"], (tag, g["max_force_between_steps_N"])
         _check_csv(g, out)
-        if pp["status"] == "ok" and pp["singularity_crossings"] == 0:
-            assert g["max_force_N"] <= pp["max_force_N"] + 1e-6, tag
+        for pp in (pp, cases[f"ppmp_fixed-{tag}_guard"]):
+            if pp["status"] == "ok" and pp["singularity_crossings"] == 0:
+                assert g["max_force_N"] <= pp["max_force_N"], (tag, pp["case"])
+        # stage 2: within 0.5 % of stage 1's force, and no dearer
+        st = g["stats"]
+        assert g["max_force_N"] <= st["stage1_N"] * 1.005 and g["energy_J"] <= st["stage1_energy_J"] + 1e-9
     assert cases["global_fixed-none"]["max_force_N"] <= 250.0  # the paper's PPMP: 315 N, crossing
+    assert cases["global_fixed-none"]["stats"]["stage1_N"] < 240.0  # a consistent solution below 240 N
     assert "global: start (m)" in (out / "table1.md").read_text()
