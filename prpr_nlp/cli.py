@@ -146,7 +146,7 @@ def cmd_run(args) -> int:
         if res.singularity_crossings:
             _progress(args.quiet, f"warning: {res.case} crosses a Type-2 singularity (det(J2) changes sign) "
                                   f"{res.singularity_crossings} time(s); max force between poses "
-                                  f"{res.max_force_between_steps_N:.1f} N")
+                                  f"{res.max_force_between_steps_N:.4g} N")
 
     previous = {sig: signal.signal(sig, _on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:

@@ -71,7 +71,7 @@ def _crossings(cases) -> list[str]:
     return [f"**Singularities jumped between poses.** {len(bad)} case(s) change the sign of det(J2) between two "
             f"consecutive poses: {names}. Their force is small at every pose yet not along the motion: the worst, "
             f"`{worst['case']}`, reports {worst['max_force_N']:.1f} N at the poses and "
-            f"{worst['max_force_between_steps_N']:.0f} N on the straight segment between them, so its pose-level "
+            f"{worst['max_force_between_steps_N']:.3g} N on the straight segment between them, so its pose-level "
             "figure is not a force the manipulator can follow."]
 
 

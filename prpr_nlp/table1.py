@@ -12,7 +12,8 @@ from .paper import TABLE1, differences_from_seed
 
 
 def _fmt(v, nd=1):
-    return "–" if v is None else f"{v:.{nd}f}"
+    """A figure to ``nd`` decimals; from 1e6 on (a singularity crossed between poses) in powers of ten."""
+    return "–" if v is None else f"{v:.{nd}f}" if abs(v) < 1e6 else f"{v:.2e}"
 
 
 def _start(c):
