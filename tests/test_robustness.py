@@ -51,6 +51,9 @@ FAILURES = [
      "best feasible solution kept: IPOPT converged from no start", 41),
     ("budget", "ppmp_given", "budget reached: not converged at 40 poses",
      "the last iterate of each pose is kept", 41),
+    ("stage2_budget", "global_none",
+     "budget reached (stage 2, Maximum_Iterations_Exceeded): best feasible solution kept",
+     "stage 2 (energy, IPOPT Maximum_Iterations_Exceeded after 1 iterations)", 41),
 ]
 
 
