@@ -125,8 +125,9 @@ def dp_paths(model: Model, tr, F, fixed, stroke, max_speed: float, cell: float, 
     f = cost_function(model, stroke)
     cost = f.map(n_s, "thread", threads) if threads > 1 else f.map(n_s)
     free = free_indices(fixed)
+    F = np.asarray(F)
     knots = knot_poses(np.asarray(tr.dt), max_speed, h)
-    kt, kF = tr.subset(knots), np.asarray(F)[knots]  # the trajectory and wrench at the knots
+    kt, kF = tr.subset(knots), F[knots]  # the trajectory and wrench at the knots
     N = kt.n_poses
     shape = (n_g, n_g, n_g)
     # the velocity limit rounded down to the grid (a knot interval allows at least one
@@ -136,7 +137,6 @@ def dp_paths(model: Model, tr, F, fixed, stroke, max_speed: float, cell: float, 
     reach = np.floor(max_speed * kt.dt / h + 1e-9) * h
     allowed = transitions(leg_directions(model, kt, kF, g), g, reach, free, np.cos(np.radians(max_leg_swing_deg)))
     V = {s: np.empty((N, *shape)) for s in (1.0, -1.0)}
-    F = np.asarray(F)
     # a knot's grid point stands for the poses nearest to it: it must be allowed, and
     # is charged its largest force, at each of them (else the path between the knots
     # runs through forces the DP never saw: seen, 243 N at the knots, 285 N between)
@@ -183,8 +183,9 @@ def _backtrack(V: np.ndarray, allowed: np.ndarray) -> np.ndarray:
 
 
 def within_speed_limit(rho1: np.ndarray, dt: np.ndarray, max_speed: float, fixed) -> np.ndarray:
-    """Follow a grid path as closely as the base speed limit allows (the grid rounds
-    the limit up): each free base length moves toward the path by at most v dt."""
+    """Follow a path as closely as the base speed limit allows: each free base length
+    moves toward it by at most v dt. The knot paths of :func:`dp_paths` are within the
+    limit by construction (rounded down), so for them this only removes round-off."""
     out = np.array(rho1, float)
     for i in free_indices(fixed):
         for k in range(1, out.shape[0]):
