@@ -33,11 +33,12 @@ import yaml
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from prpr_nlp import ppmp, scenario as S  # noqa: E402
-from prpr_nlp.dokr import DOKR_COMBINATIONS, fixed_tag  # noqa: E402
+from prpr_nlp.io import scenario as S  # noqa: E402
+from prpr_nlp.methods import ppmp  # noqa: E402
+from prpr_nlp.methods.ppmp_ipopt import Step2Ipopt  # noqa: E402
 from prpr_nlp.model import Model  # noqa: E402
-from prpr_nlp.paper import TABLE1  # noqa: E402
-from prpr_nlp.ppmp_ipopt import Step2Ipopt  # noqa: E402
+from prpr_nlp.model.combinations import DOKR_COMBINATIONS, fixed_tag  # noqa: E402
+from prpr_nlp.reporting.paper import TABLE1  # noqa: E402
 
 OUT = ROOT / "benchmarks" / "results"
 
@@ -156,15 +157,15 @@ def bench_table1(repeats: int) -> None:
 
 
 def _global_case(sc, fixed):
-    from prpr_nlp.scenario import CaseSpec
+    from prpr_nlp.io.scenario import CaseSpec
 
     return CaseSpec(f"global_fixed-{fixed_tag(fixed)}", "3-PRPR", "global", tuple(fixed), "optimise", None)
 
 
 def bench_global(repeats: int) -> None:
     """Method global per combination: initialiser, build and solve times, forces."""
-    from prpr_nlp.global_method import run_global
-    from prpr_nlp.results import build_case_result
+    from prpr_nlp.evaluation.case_result import build_case_result
+    from prpr_nlp.methods.global_method import run_global
 
     sc, tr, F, model = _seed()
     rows = []
@@ -196,9 +197,9 @@ FORMULATION_WALL_S = 60.0
 
 def bench_formulations(repeats: int) -> None:
     """Condensed versus lifted, none fixed: from the DP start (warm) and from poor starts (cold)."""
-    from prpr_nlp.dp_initialiser import dp_paths, within_speed_limit
-    from prpr_nlp.results import max_force, pose_table, singularity_crossings
-    from prpr_nlp.whole_trajectory import WholeTrajectoryNLP
+    from prpr_nlp.evaluation.metrics import max_force, pose_table, singularity_crossings
+    from prpr_nlp.methods.dp_initialiser import dp_paths, within_speed_limit
+    from prpr_nlp.methods.whole_trajectory import WholeTrajectoryNLP
 
     sc, tr, F, model = _seed()
     man, s = sc.manipulator, sc.solver
@@ -240,8 +241,8 @@ def _scale_one(method: str, poses: int, repeats: int) -> dict:
     """One measurement, run in a fresh process so that its peak memory is its own."""
     import resource
 
-    from prpr_nlp.dp_initialiser import dp_paths, within_speed_limit
-    from prpr_nlp.whole_trajectory import WholeTrajectoryNLP
+    from prpr_nlp.methods.dp_initialiser import dp_paths, within_speed_limit
+    from prpr_nlp.methods.whole_trajectory import WholeTrajectoryNLP
 
     raw = yaml.safe_load((ROOT / "configs" / "spiral.yaml").read_text())
     raw["trajectory"]["poses"] = poses

@@ -1,18 +1,30 @@
-"""prpr_nlp: actuation-force optimisation of a kinematically redundant 3-PRPR
-planar parallel manipulator along a trajectory under a load."""
+"""prpr_nlp: actuation-force optimisation of a kinematically redundant 3-PRPR planar
+parallel manipulator along a trajectory under a load: the paper's two-step PPMP and a
+whole-trajectory NLP in CasADi/IPOPT.
 
-__version__ = "0.1.0"
+The API in one screen (see ``help(prpr_nlp.solve)`` and docs/api.md)::
 
-import os as _os
+    import prpr_nlp
+    sc = prpr_nlp.load_scenario(prpr_nlp.configs_dir() / "quickstart.yaml")
+    res = prpr_nlp.solve(sc, method="ppmp", fixed=["11", "31"])
+    res.ok, res.max_force_N, res.tau        # the status, Table 1's metric, (N, 6) forces
+    res.plot("forces").savefig("forces.png")
+    run = prpr_nlp.run(sc, out="results")    # every case; prpr_nlp.load_results("results") reads it back
 
-# The IPOPT/MUMPS bundled with CasADi spins OpenMP threads that, on a small machine,
-# spend most of a whole-trajectory solve in the kernel (measured: 18 s of system time
-# in a 23 s run on 2 cores; 1.5 s with one thread). Set before casadi loads; a user's
-# own setting wins.
-_os.environ.setdefault("OMP_NUM_THREADS", "1")
+Importing the package changes no environment variable and no matplotlib backend.
+"""
 
-from .exceptions import ScenarioError  # noqa: E402
+__version__ = "0.2.0"
+
+from .api import RunInterrupted, configs_dir, load_results, load_scenario, run, solve  # noqa: E402
+from .evaluation import CaseResult, RunResult, Status  # noqa: E402
+from .exceptions import PrprError, ResultsError, ScenarioError  # noqa: E402
+from .io.scenario import CaseSpec, Scenario  # noqa: E402
+from .methods.registry import METHODS  # noqa: E402
 from .model import Geometry, Model  # noqa: E402
-from .scenario import Scenario, load  # noqa: E402
 
-__all__ = ["Geometry", "Model", "Scenario", "ScenarioError", "load", "__version__"]
+__all__ = [
+    "CaseResult", "CaseSpec", "Geometry", "METHODS", "Model", "PrprError", "ResultsError", "RunInterrupted",
+    "RunResult", "Scenario", "ScenarioError", "Status", "__version__", "configs_dir", "load_results",
+    "load_scenario", "run", "solve",
+]

@@ -34,6 +34,13 @@ def run_cli(*args, cwd=None, timeout=600):
                           cwd=cwd, env=env, timeout=timeout)
 
 
+def seed_geometry():
+    """The geometry of configs/spiral.yaml, through the package's own loader."""
+    from prpr_nlp import load_scenario
+
+    return load_scenario(SPIRAL).manipulator.geometry
+
+
 @pytest.fixture
 def spiral():
     return spiral_dict

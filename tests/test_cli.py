@@ -1,13 +1,14 @@
 """The command line: the seed scenario's numbers, the results contract, bad input."""
 
 import json
-import math
 
 import numpy as np
 import pytest
 
 from conftest import SPIRAL, run_cli, spiral_dict, write_yaml
-from prpr_nlp.results import CSV_COLUMNS, SUMMARY_FIELDS, read_steps_csv
+from prpr_nlp.evaluation.case_result import SUMMARY_FIELDS
+from prpr_nlp.evaluation.metrics import CSV_COLUMNS
+from prpr_nlp.io.files import read_steps_csv
 
 
 @pytest.fixture(scope="module")

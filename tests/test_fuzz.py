@@ -19,7 +19,7 @@ import yaml
 
 from conftest import run_cli, spiral_dict, write_yaml
 from prpr_nlp.exceptions import ScenarioError
-from prpr_nlp.scenario import from_dict, load
+from prpr_nlp.io.scenario import from_dict, load
 
 SEED = 6  # the number; change it to explore, keep it fixed in CI
 N_MUTATIONS = 1500
@@ -305,10 +305,11 @@ def _set(path, value):
 
 REGRESSIONS = [
     # an int beyond the float range raised OverflowError in _num
+    # (the value is quoted cut to 80 characters: a message stays one short line)
     ("huge int", _set(("manipulator", "base_side_m"), 10**400),
-     f"manipulator.base_side_m: must be finite, got {10**400!r}"),
+     f"manipulator.base_side_m: must be finite, got {str(10**400)[:76]} ..."),
     ("huge int poses", _set(("trajectory", "poses"), -(10**400)),
-     f"trajectory.poses: must be finite, got {-(10**400)!r}"),
+     f"trajectory.poses: must be finite, got {str(-(10**400))[:76]} ..."),
     # true == 1 passed as a force sign
     ("bool force sign", _set(("wrench", "force_sign"), True),
      "wrench.force_sign: must be one of 1, -1, got True"),

@@ -6,11 +6,12 @@ import numpy as np
 import pytest
 
 from conftest import run_cli, spiral_dict, write_yaml
-from prpr_nlp import scenario as S
-from prpr_nlp.dp_initialiser import dp_paths, knot_poses, knot_windows, within_speed_limit
+from prpr_nlp.evaluation.metrics import max_force, pose_table, singularity_crossings
+from prpr_nlp.io import scenario as S
+from prpr_nlp.io.files import read_steps_csv
+from prpr_nlp.methods.dp_initialiser import dp_paths, knot_poses, knot_windows, within_speed_limit
+from prpr_nlp.methods.whole_trajectory import WholeTrajectoryNLP
 from prpr_nlp.model import Model
-from prpr_nlp.results import max_force, pose_table, read_steps_csv, singularity_crossings
-from prpr_nlp.whole_trajectory import WholeTrajectoryNLP
 
 
 def _short(poses=101):

@@ -5,17 +5,24 @@ import math
 import numpy as np
 import pytest
 
-from prpr_nlp.model import PRPR, RPR, Geometry, Model
-from prpr_nlp import trajectory as T
-from prpr_nlp.results import (max_force, max_force_between_steps, pose_table, segment_forces,
-                              singularity_crossings)
+from conftest import seed_geometry
+from prpr_nlp.evaluation.metrics import (
+    max_force,
+    max_force_between_steps,
+    pose_table,
+    segment_forces,
+    singularity_crossings,
+)
+from prpr_nlp.model import PRPR, RPR, Model
+from prpr_nlp.model import trajectory as T
+from prpr_nlp.model.wrench import wrench
 
-GEO = Geometry()
+GEO = seed_geometry()
 
 
 def _spiral(poses=101):
     tr = T.spiral((-0.05, 0.0), 0.03, 75, 0, 360, poses, 0.005, 30)
-    return tr, T.wrench(tr, "tangential", 100.0, 1, 10.0)
+    return tr, wrench(tr, "tangential", 100.0, 1, 10.0)
 
 
 @pytest.mark.parametrize("manipulator,rho", [(RPR, 0.0), (PRPR, 0.29), (PRPR, 0.12)])

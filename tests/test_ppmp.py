@@ -6,13 +6,14 @@ import numpy as np
 import pytest
 
 from conftest import run_cli, spiral_dict, write_yaml
-from prpr_nlp import ppmp, scenario as S
-from prpr_nlp.dokr import fixed_tag
-from prpr_nlp.paper import TABLE1
+from prpr_nlp.io import scenario as S
+from prpr_nlp.io.files import read_steps_csv
+from prpr_nlp.methods import ppmp
+from prpr_nlp.methods.ppmp_ipopt import Step2Ipopt
+from prpr_nlp.methods.ppmp_step import Step2
 from prpr_nlp.model import Model
-from prpr_nlp.ppmp_ipopt import Step2Ipopt
-from prpr_nlp.ppmp_step import Step2
-from prpr_nlp.results import read_steps_csv
+from prpr_nlp.model.combinations import fixed_tag
+from prpr_nlp.reporting.paper import TABLE1
 
 PRINTED = {  # Table 1's printed starts, and what conventions.md recomputes from them (N, J)
     (): ((0.054, 0.202, 0.290), 314.8, 582),

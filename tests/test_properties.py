@@ -27,9 +27,11 @@ What the symmetries of this model are (the platform joints sit at the polar angl
 
 import math
 
+from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import strategies as st
 import numpy as np
-from hypothesis import HealthCheck, assume, given, settings, strategies as st
 
+from conftest import seed_geometry
 from prpr_nlp.model import PRPR, RPR, Geometry, Model
 
 SETTINGS = dict(deadline=None, derandomize=True, database=None,
@@ -250,7 +252,7 @@ def test_the_3prpr_is_chiral():
     """The counterclockwise-relabelled mirror of the 3-PRPR is another manipulator: its
     base joints run along other sides, so no choice of base lengths reproduces the
     mirrored forces in general. One example of the seed: the forces differ."""
-    g = Geometry()
+    g = seed_geometry()
     g_ccw = Geometry(g.base_side_m, g.platform_side_m, (-90.0, -330.0, -210.0))
     m, m_ccw = model(g), model(g_ccw)
     # mirrored n_i1 run clockwise; the relabelled model's run counterclockwise

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from conftest import ROOT, run_cli, spiral_dict, write_yaml
-from prpr_nlp.results import read_steps_csv
+from prpr_nlp.io.files import read_steps_csv
 
 SCENARIOS = Path(__file__).parent / "scenarios"
 

@@ -5,7 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from prpr_nlp import trajectory as T
+from prpr_nlp.model import trajectory as T
+from prpr_nlp.model.wrench import wrench
 
 
 def test_spiral_timing_matches_conventions():
@@ -30,11 +31,11 @@ def test_spiral_tangent_is_the_direction_of_motion():
 
 def test_tangential_wrench_and_its_reversal():
     tr = T.spiral((-0.05, 0.0), 0.03, 75, 0, 360, 41, 0.005, 30)
-    F = T.wrench(tr, "tangential", 100.0, 1, 10.0)
+    F = wrench(tr, "tangential", 100.0, 1, 10.0)
     beta = np.linspace(0, 2 * math.pi, 41)
     np.testing.assert_allclose(F[:, 0], 100 * np.cos(beta + math.radians(75)), atol=1e-12)
     np.testing.assert_allclose(F[:, 2], 10.0)
-    Fr = T.wrench(tr, "tangential", 100.0, -1, 10.0)
+    Fr = wrench(tr, "tangential", 100.0, -1, 10.0)
     np.testing.assert_allclose(Fr[:, :2], -F[:, :2])
     np.testing.assert_allclose(Fr[:, 2], F[:, 2])
 
@@ -50,5 +51,5 @@ def test_circle_line_and_waypoints(tmp_path):
     w = T.waypoints(T.read_waypoints_csv(f), 0.01, 30)
     np.testing.assert_allclose(w.t, [0, 3, 7])
     np.testing.assert_allclose(w.tangent, [[1, 0], [0, 1], [0, 1]])
-    F = T.wrench(w, "constant", force_xy_N=(1.0, 2.0), moment_Nm=3.0)
+    F = wrench(w, "constant", force_xy_N=(1.0, 2.0), moment_Nm=3.0)
     np.testing.assert_allclose(F, [[1, 2, 3]] * 3)

@@ -18,11 +18,11 @@ import time
 
 import numpy as np
 
-from .dokr import fixed_tag
+from ..evaluation.case_result import Solution
+from ..model.combinations import fixed_tag
 from .ppmp_ipopt import Step2Ipopt
 from .ppmp_step import Step2, StepSettings
-from .results import Solution
-from .runner import solver_threads
+from .threads import solver_threads
 
 #: A pass that fails scores this (N) in step 1's search.
 INFEASIBLE_SCORE = 1e12

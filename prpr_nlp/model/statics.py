@@ -17,35 +17,14 @@ Notation follows the paper (Section 3.1) and ``conventions.md``:
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from functools import cached_property
 import math
 
 import casadi as ca
 import numpy as np
 
-#: Manipulator kinds, as written in scenarios and results.
-PRPR = "3-PRPR"
-RPR = "3-RPR"
-MANIPULATORS = (PRPR, RPR)
+from .geometry import MANIPULATORS, PRPR, RPR, Geometry
 
-
-@dataclass(frozen=True)
-class Geometry:
-    """Every geometric number of the manipulator (Section 5.1)."""
-
-    base_side_m: float = 0.3
-    platform_side_m: float = 0.05
-    leg_angles_deg: tuple[float, float, float] = (90.0, 210.0, 330.0)
-
-    @property
-    def base_radius_m(self) -> float:
-        return self.base_side_m / math.sqrt(3.0)
-
-    @property
-    def platform_radius_m(self) -> float:
-        return self.platform_side_m / math.sqrt(3.0)
-
+__all__ = ["Model", "statics_expressions", "Geometry", "PRPR", "RPR", "MANIPULATORS"]
 
 def _cross2(a, b):
     """z-component of the planar cross product ``k . (a x b)``."""

@@ -33,8 +33,8 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from .dokr import free_indices
-from .model import Model
+from ..model import Model
+from ..model.combinations import free_indices
 
 
 def cost_function(model: Model, stroke) -> ca.Function:

@@ -22,13 +22,13 @@ import time
 
 import numpy as np
 
+from ..evaluation.case_result import Solution
+from ..evaluation.feasibility import feasibility_violation
+from ..evaluation.metrics import actuator_arrays, energy, max_force, pose_table, segment_forces, singularity_crossings
 from . import ppmp
 from .dp_initialiser import dp_paths, within_speed_limit
-from .results import (Solution, actuator_arrays, energy, feasibility_violation, max_force, pose_table,
-                      segment_forces, singularity_crossings)
-from .runner import solver_threads
+from .threads import solver_threads
 from .whole_trajectory import WholeTrajectoryNLP
-
 
 #: Starts refined by IPOPT: the best, and the next ones whose own max force is within this factor of it.
 REFINE_WITHIN = 1.2

@@ -28,8 +28,8 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from .dokr import free_indices
-from .model import Model
+from ..model import Model
+from ..model.combinations import free_indices
 
 #: Backtracking steps of the line search: alpha = 1, 1/2, ..., 2**-(LINE_SEARCH-1).
 LINE_SEARCH = 20
@@ -268,7 +268,7 @@ class Step2:
         conv = np.asarray(out[2]).reshape(m, N - 1) > 0.5
         return rho1, feas, conv
 
-    def run(self, tr, F, rho1_0, keep_sign: bool = False, stop=None):
+    def run(self, tr, F, rho1_0, keep_sign: bool = False):
         """Pass from ``rho1_0`` at pose 0 along ``tr``.
 
         Returns ``(rho1 (n, 3), feasible (N-1,), converged (N-1,), iters (N-1,), sgn)``
@@ -278,7 +278,7 @@ class Step2:
         rho1_0 = np.asarray(rho1_0, float)
         ev0 = self.model.evaluate(tr.P[:1], tr.phi[:1], rho1_0[None], F[:1])
         sgn = float(np.sign(ev0["det_J2"][0])) if keep_sign else 0.0
-        N = tr.n_poses if stop is None else stop
+        N = tr.n_poses
         state0 = np.concatenate([rho1_0, ev0["rho2"][0]])
         out = self.pass_function(N)(state0, tr.P[1:N].T, tr.phi[None, 1:N], F[1:N].T, tr.dt[None, :N - 1],
                                     sgn)

@@ -11,9 +11,10 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from .dokr import DOKR_COMBINATIONS as COMBINATIONS, fixed_tag
+from ..io.files import atomic_write_text
+from ..model.combinations import DOKR_COMBINATIONS as COMBINATIONS
+from ..model.combinations import fixed_tag
 from .paper import TABLE1
-from .results import atomic_write_text
 
 
 def _ok(c) -> bool:
@@ -45,7 +46,8 @@ def _redundancy(cases) -> list[str]:
     return [f"**Redundancy pays.** The non-redundant 3-RPR needs {rpr['max_force_N']:.1f} N along this trajectory. "
             f"The best 3-PRPR result that never jumps a singularity, `{best['case']}` ({best['method']}; "
             f"{_label(best['fixed'])}), needs {best['max_force_N']:.1f} N: "
-            f"{_pct(best['max_force_N'], rpr['max_force_N']):.1f} % less, with an energy of {best['energy_J']:.1f} J against {rpr['energy_J']:.1f} J."]
+            f"{_pct(best['max_force_N'], rpr['max_force_N']):.1f} % less, with an energy of "
+            f"{best['energy_J']:.1f} J against {rpr['energy_J']:.1f} J."]
 
 
 def _step1(cases) -> list[str]:

@@ -28,7 +28,3 @@ def held_indices(fixed) -> list[int]:
 def free_indices(fixed) -> list[int]:
     """Leg indices of the base actuators that move (the redundancy)."""
     return [i for i in range(3) if BASE_ACTUATORS[i] not in fixed]
-
-
-def dokr(fixed) -> int:
-    return 3 - len(fixed)

@@ -8,6 +8,10 @@ are relative to the row "Original result [16]" of the same column.
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
+from ..io.files import atomic_write_text
 from .paper import TABLE1, differences_from_seed
 
 
@@ -100,3 +104,10 @@ def table1_markdown(summary: dict) -> str:
         lines.append("| " + " | ".join(row) + " |")
     lines += ["", "Rows whose printed start does not reproduce the printed values are reported as they come out."]
     return "\n".join(lines) + "\n"
+
+
+def write_table1(out_dir) -> None:
+    """``DIR/table1.md`` from ``DIR/summary.json`` (so it can be redrawn without solving)."""
+    out = Path(out_dir)
+    summary = json.loads((out / "summary.json").read_text())
+    atomic_write_text(out / "table1.md", table1_markdown(summary))

@@ -26,8 +26,10 @@ import time
 import casadi as ca
 import numpy as np
 
-from .dokr import free_indices, held_indices
-from .model import Model
+from .. import interrupt
+from ..model import Model
+from ..model.combinations import free_indices, held_indices
+from .threads import limit_ipopt_blas_threads
 
 
 def pose_function(model: Model, lifted: bool) -> ca.Function:
@@ -157,7 +159,6 @@ class WholeTrajectoryNLP:
         else:
             stage2 = 0
         g, self.lbg, self.ubg = c.stacked()
-        self.constraint_groups = [(name, int(gg.shape[0])) for name, gg, _, _ in c.groups]
         w = ca.vertcat(*blocks)
         self.lbw, self.ubw = np.concatenate(lbw), np.concatenate(ubw)
         # One NLP, two objectives switched by a parameter, so that it is built once.
@@ -177,6 +178,7 @@ class WholeTrajectoryNLP:
                     **self.ipopt_options}
             if max_iter is not None:
                 opts["ipopt.max_iter"] = max_iter
+            limit_ipopt_blas_threads()
             self._solvers[key] = ca.nlpsol("global_warm" if warm else "global", "ipopt", self.nlp, opts)
             self.build_s += time.perf_counter() - t0
         return self._solvers[key]
@@ -213,6 +215,7 @@ class WholeTrajectoryNLP:
         sol = solver(x0=self.start_vector(rho1_start), p=[sign, stage, t_cap], lbx=self.lbw, ubx=self.ubw,
                      lbg=self.lbg, ubg=self.ubg)
         wall = time.perf_counter() - t0
+        interrupt.check()  # an interrupt inside IPOPT comes back as a verdict: see prpr_nlp.interrupt
         st = solver.stats()
         w = np.asarray(sol["x"]).ravel()
         stats = {"success": bool(st.get("success", False)), "return_status": st.get("return_status", ""),

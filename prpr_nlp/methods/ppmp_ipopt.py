@@ -13,8 +13,10 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from .dokr import free_indices
-from .model import Model
+from .. import interrupt
+from ..model import Model
+from ..model.combinations import free_indices
+from .threads import limit_ipopt_blas_threads
 
 
 class Step2Ipopt:
@@ -28,16 +30,17 @@ class Step2Ipopt:
         rho1 = ca.vertcat(*[x[self.free.index(i)] if i in self.free else held[i] for i in range(3)])
         ex = model.expressions(P, phi, rho1, F)
         f = ca.sumsqr(ex["tau1"]) + ca.sumsqr(ex["tau2"])  # Eq. (6)
+        limit_ipopt_blas_threads()
         self.solver = ca.nlpsol("ppmp_pose", "ipopt", {"x": x, "p": par, "f": f, "g": ex["rho2"]},
                                 {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
                                  "ipopt.tol": 1e-10, "ipopt.max_iter": 500}) if n else None
 
-    def run(self, tr, F, rho1_0, keep_sign: bool = False, stop=None):
+    def run(self, tr, F, rho1_0, keep_sign: bool = False):
         if keep_sign:
             raise NotImplementedError("the singularity guard is implemented in the projected-Newton step 2 only")
         s, model = self.settings, self.model
         lo, hi = s.stroke
-        N = tr.n_poses if stop is None else stop
+        N = tr.n_poses
         rho1 = np.zeros((N, 3))
         rho1[0] = rho1_0
         rho2p = model.evaluate(tr.P[:1], tr.phi[:1], rho1[:1], F[:1])["rho2"][0]
@@ -52,6 +55,7 @@ class Step2Ipopt:
                 sol = self.solver(x0=prev[fr], p=par, lbx=np.maximum(lo, prev[fr] - reach),
                                   ubx=np.minimum(hi, prev[fr] + reach),
                                   lbg=np.maximum(lo, rho2p - reach), ubg=np.minimum(hi, rho2p + reach))
+                interrupt.check()  # an interrupt inside IPOPT comes back as a verdict: see prpr_nlp.interrupt
                 st = self.solver.stats()
                 converged[k - 1] = st["success"]
                 feasible[k - 1] = st["return_status"] not in ("Infeasible_Problem_Detected",)

@@ -1,0 +1,255 @@
+"""The Python API: load a scenario, solve one case or run them all, read results back.
+
+Everything the command line does goes through these functions; ``python -m
+prpr_nlp run`` only adds argument parsing, progress lines, signals and exit codes.
+"""
+
+from __future__ import annotations
+
+import copy
+from importlib import resources
+from pathlib import Path
+
+from . import interrupt
+from .evaluation.case_result import CaseResult
+from .evaluation.run_result import RunResult
+from .exceptions import PrprError, ScenarioError
+from .io import folder
+from .io import scenario as scenario_io
+from .io.files import write_case_csv, write_summary
+from .io.scenario import Scenario
+from .methods.registry import METHODS
+from .reporting.report import write_report
+from .reporting.table1 import write_table1
+from .runner import run_case, run_cases
+
+
+class RunInterrupted(PrprError, KeyboardInterrupt):
+    """Ctrl-C or SIGTERM stopped :func:`run`. ``result`` holds what finished (the other
+    cases have status ``interrupted``), and the results folder, if any, says the same."""
+
+    def __init__(self, result: RunResult):
+        super().__init__("interrupted")
+        self.result = result
+
+
+def configs_dir() -> Path:
+    """The folder of the bundled scenarios (``spiral.yaml``, ``quickstart.yaml`` ...), in a
+    source checkout or an installed package alike.
+
+    Examples
+    --------
+    >>> import prpr_nlp
+    >>> (prpr_nlp.configs_dir() / "spiral.yaml").is_file()
+    True
+    """
+    try:
+        found = Path(str(resources.files("prpr_nlp.configs")))
+        if (found / "spiral.yaml").is_file():
+            return found
+    except ModuleNotFoundError:
+        pass
+    return Path(__file__).resolve().parents[1] / "configs"  # a source checkout on sys.path
+
+
+def _merge(base: dict, over: dict) -> dict:
+    out = dict(base)
+    for k, v in over.items():
+        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else copy.deepcopy(v)
+    return out
+
+
+def load_scenario(source, **overrides) -> Scenario:
+    """Load and validate a scenario.
+
+    Parameters
+    ----------
+    source : str, Path or dict
+        A scenario YAML file, or its content as a mapping (relative paths then resolve
+        from the current folder).
+    **overrides
+        Sections merged into the scenario before it is validated, key by key:
+        ``trajectory={"poses": 101}``, ``solver={"seed": 3}``, ``cases=[...]``.
+
+    Returns
+    -------
+    Scenario
+
+    Raises
+    ------
+    ScenarioError
+        One line naming the offending key and value.
+
+    Examples
+    --------
+    >>> import prpr_nlp
+    >>> sc = prpr_nlp.load_scenario(prpr_nlp.configs_dir() / "spiral.yaml", trajectory={"poses": 101})
+    >>> sc.trajectory["poses"], len(sc.cases)
+    (101, 37)
+    """
+    if isinstance(source, Scenario):
+        raw, base_dir = source.to_dict(), source.base_dir
+    elif isinstance(source, dict):
+        raw, base_dir = copy.deepcopy(source), "."
+    else:
+        raw, base_dir = scenario_io.read_yaml(source), Path(source).parent
+    if overrides:
+        if not isinstance(raw, dict):
+            raise ScenarioError("scenario", "must be a mapping of sections", raw)
+        raw = _merge(raw, overrides)
+    return scenario_io.from_dict(raw, base_dir=base_dir)
+
+
+def solve(scenario: Scenario, method: str, fixed=(), *, case: str | None = None, **options) -> CaseResult:
+    """Solve one case built in code (or one of the scenario's cases, by id).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        From :func:`load_scenario`; its trajectory, wrench, limits and solver settings are used.
+    method : str
+        One of ``evaluate``, ``ppmp``, ``ppmp-initial-pose``, ``global``.
+    fixed : sequence of str, optional
+        The held base actuators, e.g. ``["11", "31"]`` (default: none held).
+    case : str, optional
+        Instead of ``method`` and the options: the id of one of the scenario's cases.
+    **options
+        The other keys of a case: ``manipulator`` (``"3-PRPR"`` or ``"3-RPR"``), ``initial``
+        (``"given"`` or ``"optimise"``), ``initial_rho1_m``, ``singularity_guard``, ``id``.
+
+    Returns
+    -------
+    CaseResult
+        ``.ok``, ``.kind``, ``.max_force_N``, ``.energy_J``, the per-pose arrays ``.tau``,
+        ``.rho1`` ... Nothing is written to disk.
+
+    Examples
+    --------
+    >>> import prpr_nlp
+    >>> sc = prpr_nlp.load_scenario(prpr_nlp.configs_dir() / "spiral.yaml")
+    >>> res = prpr_nlp.solve(sc, method="evaluate", fixed=["11", "21", "31"], initial_rho1_m=[0.29, 0.29, 0.29])
+    >>> round(res.max_force_N, 1), round(res.energy_J, 1)
+    (387.3, 197.9)
+    """
+    if case is not None:
+        spec = scenario.case(case)
+    else:
+        raw = {"method": method, **options}
+        if options.get("manipulator") != "3-RPR" and (fixed or method != "evaluate"):
+            raw["fixed"] = list(fixed)
+        one = scenario_io.from_dict({**scenario.to_dict(), "cases": [raw]}, base_dir=scenario.base_dir)
+        spec = one.cases[0]
+    tr = scenario.build_trajectory()
+    with interrupt.handling_signals():
+        return run_case(scenario, spec, tr, scenario.build_wrench(tr))
+
+
+def _select(scenario: Scenario, methods) -> list:
+    if methods is None:
+        return list(scenario.cases)
+    wanted = [methods] if isinstance(methods, str) else list(methods)
+    for m in wanted:
+        if m not in METHODS:
+            raise ScenarioError("methods", f"unknown method (one of {', '.join(METHODS)})", m)
+    chosen = [c for c in scenario.cases if c.method in wanted]
+    if not chosen:
+        raise ScenarioError("methods", "no case of the scenario uses these methods", ",".join(wanted))
+    return chosen
+
+
+def run(scenario: Scenario, out=None, methods=None, jobs: int = 1, progress=None, resume: bool = False) -> RunResult:
+    """Run the cases of a scenario; with ``out``, write the results folder as they finish.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    out : str or Path, optional
+        The results folder (``summary.json``, ``summary.csv``, ``cases/*.csv``,
+        ``table1.md``, ``report.md``), written atomically after every case. None: in memory only.
+    methods : sequence of str, optional
+        Keep only the cases of these methods.
+    jobs : int
+        Cases run in parallel, in separate processes; results equal a serial run's.
+    progress : callable, optional
+        Called with each finished :class:`CaseResult` and the count ``(done, total)``; on a
+        resume, first with ``None`` and the count of the cases kept.
+    resume : bool
+        Keep the cases already finished in ``out`` by a run of the same resolved scenario.
+
+    Returns
+    -------
+    RunResult
+
+    Raises
+    ------
+    ScenarioError
+        A bad option or results folder, before anything runs.
+    RunInterrupted
+        Ctrl-C or SIGTERM; ``.result`` holds the finished cases (also in ``out``).
+    """
+    cases = _select(scenario, methods)
+    if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
+        raise ScenarioError("jobs", "must be at least 1", jobs)
+    out = None if out is None else Path(out)
+    if out is not None:
+        folder.check_writable(out, "resume" if resume else "out")
+    done = folder.resumable(out, scenario) if resume and out is not None else {}
+    tr = scenario.build_trajectory()
+    F = scenario.build_wrench(tr)
+    results = [done.get(c.id) for c in cases]
+    todo = [j for j, r in enumerate(results) if r is None]
+    resolved = scenario.to_dict()
+    if done and progress is not None:
+        progress(None, (len(cases) - len(todo), len(cases)))
+
+    def now() -> RunResult:
+        return RunResult(scenario=resolved, out=out,
+                         cases=[r if r is not None else CaseResult.interrupted(c) for r, c in zip(results, cases)])
+
+    def on_result(i, res):
+        j = todo[i]
+        if out is not None:
+            write_case_csv(out, res)
+        results[j] = res
+        if out is not None:
+            write_summary(out, scenario, now().cases)  # after every case: even a killed run leaves a resumable summary
+        if progress is not None:
+            progress(res, (sum(r is not None for r in results), len(cases)))
+
+    with interrupt.handling_signals():
+        try:
+            run_cases(scenario, [cases[j] for j in todo], tr, F, jobs, on_result)
+        except BaseException:  # the interruption may surface as another type: see prpr_nlp.interrupt
+            if not interrupt.requested():
+                raise
+            partial = now()
+            partial.interrupted = True
+            if out is not None:
+                write_summary(out, scenario, partial.cases)
+            raise RunInterrupted(partial) from None
+        result = now()
+        if out is not None:
+            write_summary(out, scenario, result.cases)
+            if any(c.method != "evaluate" for c in cases):
+                write_table1(out)
+            write_report(out)
+    return result
+
+
+def load_results(out_dir) -> RunResult:
+    """Read a results folder back (written by ``python -m prpr_nlp run`` or :func:`run`).
+
+    Returns
+    -------
+    RunResult
+        The same objects, with the same numbers, as the run that wrote the folder.
+
+    Raises
+    ------
+    ResultsError
+        The folder cannot be read (one line).
+    """
+    return folder.load_results(out_dir)
+
+
+__all__ = ["RunInterrupted", "configs_dir", "load_results", "load_scenario", "run", "solve"]

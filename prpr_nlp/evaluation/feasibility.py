@@ -1,0 +1,30 @@
+"""Is a result within every limit? Strokes at every pose and the velocity limits on
+every step (finite differences, conventions.md), checked on the per-pose table."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..model import RPR, Trajectory
+from .metrics import actuator_arrays
+
+#: Tolerance on strokes and velocity limits when a result is checked (m, m/s).
+FEASIBILITY_TOL = 1e-6
+
+
+def feasibility_violation(steps: dict, tr: Trajectory, stroke, max_speed, manipulator: str):
+    """First constraint violated, as ``(pose, text)``, or None. Strokes at every pose,
+    velocity limits on every step (finite differences, conventions.md)."""
+    rho, _ = actuator_arrays(steps)
+    names = ["rho11", "rho21", "rho31", "rho12", "rho22", "rho32"]
+    cols = range(3, 6) if manipulator == RPR else range(6)
+    lo, hi = stroke
+    n = rho.shape[0]
+    v = np.diff(rho, axis=0) / tr.dt[: n - 1, None]
+    for k in range(n):
+        for j in cols:
+            if not lo - FEASIBILITY_TOL <= rho[k, j] <= hi + FEASIBILITY_TOL:
+                return k, f"{names[j]} = {rho[k, j]:.6f} m outside stroke [{lo}, {hi}] m"
+            if k > 0 and abs(v[k - 1, j]) > max_speed + FEASIBILITY_TOL:
+                return k, f"speed of {names[j]} = {v[k - 1, j]:.6f} m/s beyond +-{max_speed} m/s"
+    return None

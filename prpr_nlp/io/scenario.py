@@ -1,0 +1,302 @@
+"""Scenario files: YAML loading, strict validation and the resolved scenario.
+
+A scenario has the sections ``name``, ``manipulator``, ``trajectory``, ``wrench``,
+``cases`` and ``solver``. Every key has a default (:mod:`prpr_nlp.io.schema`;
+``configs/spiral.yaml`` lists them all); an unknown key, a wrong type or a value out
+of range raises :class:`~prpr_nlp.exceptions.ScenarioError` naming the dotted path
+and the value.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+import re
+
+import numpy as np
+import yaml
+
+from ..exceptions import ScenarioError
+from ..methods.registry import METHODS
+from ..model import RPR, Geometry, Model, Trajectory
+from ..model import trajectory as traj_mod
+from ..model.combinations import ALL_FIXED, BASE_ACTUATORS, DOKR_COMBINATIONS, fixed_tag
+from ..model.wrench import wrench
+from .schema import (
+    CASE_KEYS,
+    COMMON_TRAJECTORY_KEYS,
+    MANIPULATOR_KEYS,
+    SOLVER_KEYS,
+    TOP_KEYS,
+    TRAJECTORY_KEYS,
+    WRENCH_KEYS,
+    kinded,
+    non_empty_str,
+    section,
+    vector,
+)
+
+# --- typed, frozen scenario -------------------------------------------------------
+
+@dataclass(frozen=True)
+class ManipulatorSpec:
+    base_side_m: float
+    platform_side_m: float
+    leg_angles_deg: tuple
+    stroke_m: tuple
+    max_speed_m_s: float
+
+    @property
+    def geometry(self) -> Geometry:
+        return Geometry(self.base_side_m, self.platform_side_m, tuple(self.leg_angles_deg))
+
+
+@dataclass(frozen=True)
+class CaseSpec:
+    """One case: a manipulator, a method, the held base actuators and the start."""
+    id: str
+    manipulator: str
+    method: str
+    fixed: tuple[str, ...]
+    initial: str
+    initial_rho1_m: tuple | None
+    singularity_guard: bool = False
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A validated scenario: the manipulator, the trajectory, the wrench, the cases and
+    the solver settings, every default filled in. Frozen: change one with
+    :func:`dataclasses.replace` or rebuild it with :meth:`from_dict`.
+
+    Examples
+    --------
+    >>> import prpr_nlp
+    >>> sc = prpr_nlp.load_scenario(prpr_nlp.configs_dir() / "spiral.yaml")
+    >>> sc.case("global_fixed-none").method, sc.case(0).id
+    ('global', 'rpr_evaluate')
+    """
+    name: str
+    manipulator: ManipulatorSpec
+    trajectory: dict
+    wrench: dict
+    cases: tuple[CaseSpec, ...]
+    solver: dict
+    base_dir: str = field(default=".", compare=False)
+
+    @classmethod
+    def from_dict(cls, raw: dict, base_dir=".") -> "Scenario":
+        """Validate a scenario given as a mapping (the YAML file's content).
+
+        Parameters
+        ----------
+        raw : dict
+            The sections ``name``, ``manipulator``, ``trajectory``, ``wrench``, ``cases``, ``solver``.
+        base_dir : path, optional
+            Where the relative paths of the scenario (a waypoint CSV) are resolved from.
+
+        Raises
+        ------
+        ScenarioError
+            A one-line message naming the dotted key and the bad value.
+        """
+        return from_dict(raw, base_dir)
+
+    def case(self, key: str | int) -> CaseSpec:
+        """A case by its id (``"global_fixed-none"``) or by its index in :attr:`cases`."""
+        if isinstance(key, int) and not isinstance(key, bool):
+            if not -len(self.cases) <= key < len(self.cases):
+                raise IndexError(f"case index {key} out of range: the scenario has {len(self.cases)} cases")
+            return self.cases[key]
+        for c in self.cases:
+            if c.id == key:
+                return c
+        raise KeyError(f"no case {key!r} in scenario {self.name!r} (cases: {', '.join(c.id for c in self.cases)})")
+
+    def to_dict(self) -> dict:
+        """The fully resolved scenario, every default filled in (JSON-ready)."""
+        d = asdict(self)
+        d.pop("base_dir")
+        return d
+
+    def build_trajectory(self) -> Trajectory:
+        return build_trajectory(self.trajectory, self.base_dir)
+
+    def build_wrench(self, tr: Trajectory) -> np.ndarray:
+        w = dict(self.wrench)
+        return wrench(tr, w.pop("kind"), **w)
+
+
+def build_trajectory(spec: dict, base_dir=".") -> Trajectory:
+    p = dict(spec)
+    kind = p.pop("kind")
+    if kind == "csv":
+        pts = traj_mod.read_waypoints_csv(Path(base_dir) / p.pop("path"))
+        return traj_mod.waypoints(pts, **p)
+    return getattr(traj_mod, kind)(**p)
+
+
+def _fixed(path, v) -> list[tuple[str, ...]]:
+    """``fixed`` is a list of "11"/"21"/"31", or "all-combinations" (the 8 DOKR cases)."""
+    if v == "all-combinations":
+        return list(DOKR_COMBINATIONS)
+    if v is None:
+        v = []
+    if not isinstance(v, (list, tuple)):
+        raise ScenarioError(path, 'must be a list of "11", "21", "31" or "all-combinations"', v)
+    out = []
+    for i, x in enumerate(v):
+        s = str(x) if isinstance(x, (int, str)) and not isinstance(x, bool) else None
+        if s not in BASE_ACTUATORS:
+            raise ScenarioError(f"{path}[{i}]", 'must be "11", "21" or "31"', x)
+        if s in out:
+            raise ScenarioError(f"{path}[{i}]", "is listed twice", x)
+        out.append(s)
+    return [tuple(sorted(out))]
+
+
+def _cases(raw, manip: dict, solver: dict) -> list[CaseSpec]:
+    if not isinstance(raw, list) or not raw:
+        raise ScenarioError("cases", "must be a non-empty list of cases", raw)
+    cases, seen = [], {}
+    for j, rc in enumerate(raw):
+        path = f"cases[{j}]"
+        c = section(path, rc, CASE_KEYS)
+        if c["method"] is None:
+            raise ScenarioError(f"{path}.method", f"is required (one of {', '.join(METHODS)})", None,
+                                show_value=False)
+        combos = _fixed(f"{path}.fixed", c["fixed"])
+        rpr = c["manipulator"] == RPR
+        if rpr and (c["fixed"] or c["initial_rho1_m"] is not None):
+            key = "fixed" if c["fixed"] else "initial_rho1_m"
+            raise ScenarioError(f"{path}.{key}", "does not apply to the 3-RPR (it has no base joints)", c[key])
+        if rpr and c["method"] not in ("evaluate",):
+            raise ScenarioError(f"{path}.method", "the 3-RPR is non-redundant: only evaluate applies", c["method"])
+        rho0 = c["initial_rho1_m"]
+        if rho0 is not None:
+            rho0 = vector(3)(f"{path}.initial_rho1_m", rho0)
+            lo, hi = manip["stroke_m"]
+            for i, r in enumerate(rho0):
+                if not lo <= r <= hi:
+                    raise ScenarioError(f"{path}.initial_rho1_m[{i}]", f"must be within the stroke [{lo}, {hi}]", r)
+        initial = c["initial"]
+        guard = solver["singularity_guard"] if c["singularity_guard"] is None else c["singularity_guard"]
+        if guard and c["method"] not in ("ppmp", "ppmp-initial-pose"):  # global always keeps the sign
+            raise ScenarioError(f"{path}.singularity_guard", "applies to the PPMP methods only", guard)
+        if guard and solver["step2"] == "ipopt":
+            raise ScenarioError(f"{path}.singularity_guard", "needs solver.step2: newton", guard)
+        if c["method"] == "evaluate":
+            if initial == "optimise":
+                raise ScenarioError(f"{path}.initial", "evaluate optimises nothing: the start must be given", initial)
+            initial = "given"
+            if not rpr:
+                if c["fixed"] is not None and combos != [ALL_FIXED]:
+                    raise ScenarioError(f"{path}.fixed", "evaluate holds every base actuator", c["fixed"])
+                combos = [ALL_FIXED]
+                if rho0 is None:
+                    raise ScenarioError(f"{path}.initial_rho1_m", "is required for evaluate of the 3-PRPR", None,
+                                        show_value=False)
+        else:
+            if initial is None:
+                initial = "optimise"
+            if c["method"] in ("ppmp-initial-pose", "global") and initial == "given":
+                raise ScenarioError(f"{path}.initial", f"{c['method']} chooses its own start", initial)
+            if initial == "given" and rho0 is None:
+                raise ScenarioError(f"{path}.initial_rho1_m", "is required when initial is given", None,
+                                    show_value=False)
+            if initial == "optimise" and rho0 is not None:
+                raise ScenarioError(f"{path}.initial_rho1_m", "is only used when initial is given", rho0)
+        for fixed in combos:
+            if c["id"] is None:
+                cid = f"rpr_{c['method']}" if rpr else f"{c['method']}_fixed-{fixed_tag(fixed)}"
+            else:
+                cid = c["id"] if len(combos) == 1 else f"{c['id']}_fixed-{fixed_tag(fixed)}"
+            if guard and c["id"] is None:
+                cid += "_guard"
+            if not re.fullmatch(r"[A-Za-z0-9_.+-]+", cid):
+                raise ScenarioError(f"{path}.id", "may only hold letters, digits and _ . + -", cid)
+            if cid in seen:
+                raise ScenarioError(f"{path}.id", f"duplicate case id (also cases[{seen[cid]}]); set a distinct id",
+                                    cid)
+            seen[cid] = j
+            cases.append(CaseSpec(cid, c["manipulator"], c["method"], fixed, initial,
+                                  None if rho0 is None else tuple(rho0), bool(guard)))
+    return cases
+
+
+def _check_reachable(sc: Scenario, tr: Trajectory) -> None:
+    """Every pose must be reachable by every manipulator kind the cases use."""
+    lo, hi = sc.manipulator.stroke_m
+    first = None  # (pose, kind, leg, rmin, rmax): the earliest unreachable pose over the kinds used
+    for kind in sorted({c.manipulator for c in sc.cases}):
+        model = Model(sc.manipulator.geometry, kind)
+        rmin, rmax = model.reach_bounds(tr.P, tr.phi, (lo, hi))
+        bad = (rmin > hi + 1e-12) | (rmax < lo - 1e-12) | ~np.isfinite(rmin)
+        if bad.any():
+            k, leg = np.argwhere(bad)[0]
+            if first is None or k < first[0]:
+                first = (k, kind, leg, rmin[k, leg], rmax[k, leg])
+    if first is not None:
+        k, kind, leg, r0, r1 = first
+        x, y = tr.P[k]
+        need = f"= {r0:.4f} m" if r0 == r1 else f"in [{r0:.4f}, {r1:.4f}] m"
+        raise ScenarioError(
+            "trajectory", f"pose {k} at ({x:.4f}, {y:.4f}) m is outside the reachable workspace of the "
+            f"{kind}: leg {leg + 1} needs rho_{leg + 1}2 {need}, stroke [{lo}, {hi}] m",
+            f"pose {k}", show_value=False)
+
+
+def from_dict(raw, base_dir=".") -> Scenario:
+    if not isinstance(raw, dict):
+        raise ScenarioError("scenario", "must be a mapping of sections", raw)
+    for k in raw:
+        if k not in TOP_KEYS:
+            raise ScenarioError(k, f"unknown section (allowed: {', '.join(TOP_KEYS)})", raw[k])
+    name = non_empty_str("name", raw.get("name", "scenario"))
+    manip = section("manipulator", raw.get("manipulator"), MANIPULATOR_KEYS)
+    if manip["platform_side_m"] >= manip["base_side_m"]:
+        raise ScenarioError("manipulator.platform_side_m", "must be smaller than base_side_m",
+                            manip["platform_side_m"])
+    trajectory = kinded("trajectory", raw.get("trajectory"), TRAJECTORY_KEYS, COMMON_TRAJECTORY_KEYS)
+    wrench = kinded("wrench", raw.get("wrench"), WRENCH_KEYS)
+    solver = section("solver", raw.get("solver"), SOLVER_KEYS)
+    cases = _cases(raw.get("cases"), manip, solver)
+    sc = Scenario(
+        name=name,
+        manipulator=ManipulatorSpec(**{k: tuple(v) if isinstance(v, list) else v for k, v in manip.items()}),
+        trajectory=trajectory, wrench=wrench, cases=tuple(cases), solver=solver, base_dir=str(base_dir))
+    try:
+        with np.errstate(all="ignore"):  # an overflowing trajectory is reported below, in one line
+            tr = sc.build_trajectory()
+    except (OSError, ValueError) as exc:
+        raise ScenarioError("trajectory.path", f"cannot read waypoints ({exc})", trajectory.get("path")) from None
+    if tr.n_poses < 2 or not np.all(np.isfinite(tr.P)) or not np.all(np.isfinite(tr.t)) or not np.all(tr.dt > 0):
+        raise ScenarioError("trajectory", "must have at least 2 distinct, finite, successive poses",
+                            trajectory["kind"])
+    _check_reachable(sc, tr)
+    return sc
+
+
+def read_yaml(path):
+    """The content of a scenario file, parsed; a one-line ScenarioError if it cannot be read."""
+    p = Path(path)
+    try:
+        text = p.read_text()
+    except FileNotFoundError:
+        raise ScenarioError("scenario", "file not found", str(path)) from None
+    except OSError as exc:
+        raise ScenarioError("scenario", f"cannot read file ({exc.strerror})", str(path)) from None
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        problem = getattr(exc, "problem", None) or "cannot parse"
+        raise ScenarioError("scenario", f"invalid YAML{where}: {problem}", str(path)) from None
+    except ValueError as exc:  # not a YAMLError: e.g. an integer over Python's 4,300-digit limit
+        raise ScenarioError("scenario", f"invalid YAML: {exc}", str(path)) from None
+
+
+def load(path) -> Scenario:
+    """Load and validate a scenario file (relative paths in it resolve from its folder)."""
+    return from_dict(read_yaml(path), base_dir=Path(path).parent)

@@ -1,0 +1,214 @@
+"""The scenario schema: every key, its check and its default, in one place.
+
+Each key is ``(checker, default)``; a checker returns the value normalised or raises
+:class:`~prpr_nlp.exceptions.ScenarioError` naming the dotted path and the value.
+These tables are the one source of defaults: ``configs/spiral.yaml`` lists the
+same values for the reader, and a test checks that the two agree.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Callable
+
+from ..exceptions import ScenarioError
+from ..methods.registry import METHODS
+from ..model import MANIPULATORS, PRPR
+
+# --- a small schema: each key is (checker, default) -------------------------------
+
+def number(positive=False, nonneg=False, lo=None, hi=None, integer=False):
+    def check(path, v):
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise ScenarioError(path, "must be a number", v)
+        if isinstance(v, int) and abs(v) > 1.7976931348623157e308:  # beyond the largest float
+            raise ScenarioError(path, "must be finite", v)
+        if integer and not float(v).is_integer():
+            raise ScenarioError(path, "must be an integer", v)
+        if not math.isfinite(v):
+            raise ScenarioError(path, "must be finite", v)
+        if positive and v <= 0:
+            raise ScenarioError(path, "must be positive", v)
+        if nonneg and v < 0:
+            raise ScenarioError(path, "must not be negative", v)
+        if lo is not None and v < lo or hi is not None and v > hi:
+            bound = (f"must be within [{lo}, {hi}]" if lo is not None and hi is not None
+                     else f"must be at least {lo}" if lo is not None else f"must be at most {hi}")
+            raise ScenarioError(path, bound, v)
+        return int(v) if integer else float(v)
+    return check
+
+
+def vector(n, **kw):
+    item = number(**kw)
+
+    def check(path, v):
+        if not isinstance(v, (list, tuple)) or len(v) != n:
+            raise ScenarioError(path, f"must be a list of {n} numbers", v)
+        return [item(f"{path}[{i}]", x) for i, x in enumerate(v)]
+    return check
+
+
+def choice(*choices):
+    def check(path, v):
+        if v not in choices or isinstance(v, bool) and not any(v is c for c in choices):  # True == 1
+            raise ScenarioError(path, f"must be one of {', '.join(map(str, choices))}", v)
+        return v
+    return check
+
+
+def non_empty_str(path, v):
+    if not isinstance(v, str) or not v:
+        raise ScenarioError(path, "must be a non-empty string", v)
+    return v
+
+
+def boolean(path, v):
+    if not isinstance(v, bool):
+        raise ScenarioError(path, "must be true or false", v)
+    return v
+
+
+def _stroke(path, v):
+    lo, hi = vector(2, nonneg=True)(path, v)
+    if lo >= hi:
+        raise ScenarioError(path, "min must be below max", v)
+    return [lo, hi]
+
+
+def _leg_angles(path, v):
+    a = vector(3, lo=-720.0, hi=720.0)(path, v)
+    if any(abs(math.remainder(a[i] - a[j], 360.0)) < 1e-9 for i, j in ((0, 1), (1, 2), (0, 2))):
+        raise ScenarioError(path, "must be three distinct angles (mod 360)", v)  # else n_i1 = 0/0
+    return a
+
+
+MANIPULATOR_KEYS: dict[str, tuple[Callable, Any]] = {
+    "base_side_m": (number(positive=True, hi=100.0), 0.3),
+    "platform_side_m": (number(positive=True, hi=100.0), 0.05),
+    "leg_angles_deg": (_leg_angles, [90.0, 210.0, 330.0]),
+    "stroke_m": (_stroke, [0.01, 0.29]),
+    "max_speed_m_s": (number(positive=True), 0.15),
+}
+
+_POSES = (number(integer=True, lo=2, hi=200_000), 801)
+COMMON_TRAJECTORY_KEYS = {
+    "speed_m_s": (number(positive=True), 0.005),
+    "phi_deg": (number(lo=-360.0, hi=360.0), 30.0),
+}
+TRAJECTORY_KEYS = {
+    "spiral": {
+        "center_m": (vector(2), [-0.05, 0.0]),
+        "a_m": (number(positive=True), 0.03),
+        "psi_deg": (number(lo=1.0, hi=89.0), 75.0),
+        "beta_start_deg": (number(lo=-3600.0, hi=3600.0), 0.0),
+        "beta_end_deg": (number(lo=-3600.0, hi=3600.0), 360.0),
+        "poses": _POSES,
+    },
+    "circle": {
+        "center_m": (vector(2), [0.0, 0.0]),
+        "radius_m": (number(positive=True), 0.03),
+        "start_deg": (number(lo=-3600.0, hi=3600.0), 0.0),
+        "end_deg": (number(lo=-3600.0, hi=3600.0), 360.0),
+        "poses": _POSES,
+    },
+    "line": {
+        "start_m": (vector(2), [-0.03, 0.0]),
+        "end_m": (vector(2), [0.03, 0.0]),
+        "poses": _POSES,
+    },
+    "csv": {"path": (non_empty_str, None)},
+}
+
+WRENCH_KEYS = {
+    "tangential": {
+        "force_N": (number(nonneg=True, hi=1e7), 100.0),
+        "force_sign": (choice(1, -1), 1),
+        "moment_Nm": (number(lo=-1e7, hi=1e7), 10.0),
+    },
+    "constant": {
+        "force_xy_N": (vector(2, lo=-1e7, hi=1e7), [0.0, 0.0]),
+        "moment_Nm": (number(lo=-1e7, hi=1e7), 10.0),
+    },
+}
+
+SOLVER_KEYS = {
+    "seed": (number(integer=True, nonneg=True), 0),
+    "between_step_samples": (number(integer=True, lo=1, hi=1000), 16),
+    # PPMP step 2 (ppmp_step.py): projected Newton, or IPOPT pose by pose (reference)
+    "step2": (choice("newton", "ipopt"), "newton"),
+    "newton_iterations": (number(integer=True, lo=1, hi=1000), 40),
+    "trust_radius_m": (number(positive=True, hi=1.0), 0.002),
+    # PPMP step 1 (Eq. 7): seeded multistart, then compass searches from the best starts
+    "multistart_points": (number(integer=True, lo=1, hi=100_000), 64),
+    "local_searches": (number(integer=True, nonneg=True, hi=1000), 4),
+    "local_evaluations": (number(integer=True, lo=4, hi=100_000), 120),
+    "threads": (number(integer=True, nonneg=True, hi=256), 0),  # passes evaluated in parallel; 0: all cores
+    # ppmp-initial-pose: grid of local solves per axis at pose 0
+    "initial_pose_grid": (number(integer=True, lo=1, hi=50), 5),
+    # whole-trajectory NLP (whole_trajectory.py)
+    "formulation": (choice("condensed", "lifted"), "lifted"),
+    "dp_grid_m": (number(positive=True, hi=0.1), 0.014),  # cell of the dynamic-programming initialiser
+    "second_stage": (choice("energy", "tau2", "none"), "energy"),
+    "force_slack": (number(nonneg=True, hi=1.0), 0.005),  # second stage keeps max force <= (1 + slack) t*
+    "ipopt_max_iter": (number(integer=True, lo=1, hi=100_000), 500),
+    "global_refine": (number(integer=True, lo=1, hi=100), 2),  # best starts refined by IPOPT
+    "global_ppmp_step1": (boolean, False),  # also start from the full PPMP (step 1) of the combination
+    # IPOPT budget of the second stage (the seed spiral's eight combinations: 12 to 571 iterations)
+    "stage2_max_iter": (number(integer=True, lo=1, hi=100_000), 1000),
+    # per IPOPT solve: a safety net far above the iteration budgets. A wall-time limit that
+    # binds makes the result depend on the machine's speed and load (seen: another optimum
+    # under load with 30 s); the iteration budgets are what make runs repeatable.
+    "ipopt_max_wall_s": (number(positive=True), 600.0),
+    # global: largest turn of a distal leg between two poses; keeps the straight segment
+    # between poses away from rho_i2 = 0 and from the det(J2) = 0 it brings
+    "max_leg_swing_deg": (number(positive=True, hi=90.0), 90.0),
+    # keep the sign of det(J2) in every PPMP step, |det(J2)| >= guard_margin
+    "singularity_guard": (boolean, False),
+    "guard_margin": (number(positive=True, hi=1.0), 0.002),
+}
+
+CASE_KEYS = {
+    "id": (non_empty_str, None),
+    "manipulator": (choice(*MANIPULATORS), PRPR),
+    "method": (choice(*METHODS), None),
+    "fixed": (None, None),  # checked in _case
+    "initial": (choice("given", "optimise"), None),
+    "initial_rho1_m": (None, None),
+    "singularity_guard": (boolean, None),  # default: solver.singularity_guard
+}
+
+TOP_KEYS = ("name", "manipulator", "trajectory", "wrench", "cases", "solver")
+
+
+def section(path: str, raw, keys: dict) -> dict:
+    if raw is None:
+        raw = {}
+    if not isinstance(raw, dict):
+        raise ScenarioError(path, "must be a mapping", raw)
+    for k in raw:
+        if k not in keys:
+            raise ScenarioError(f"{path}.{k}", f"unknown key (allowed: {', '.join(keys)})", raw[k])
+    out = {}
+    for k, (check, default) in keys.items():
+        if k in raw and check is not None:
+            out[k] = check(f"{path}.{k}", raw[k])
+        elif k in raw:
+            out[k] = raw[k]
+        else:
+            out[k] = default
+    return out
+
+
+def kinded(path: str, raw, table: dict, common: dict | None = None) -> dict:
+    raw = {} if raw is None else raw
+    if not isinstance(raw, dict):
+        raise ScenarioError(path, "must be a mapping", raw)
+    kind = raw.get("kind", next(iter(table)))
+    choice(*table)(f"{path}.kind", kind)
+    keys = {"kind": (None, kind), **table[kind], **(common or {})}
+    out = section(path, raw, keys)
+    for k, (_, default) in keys.items():
+        if out[k] is None:
+            raise ScenarioError(f"{path}.{k}", "is required", None, show_value=False)
+    return out

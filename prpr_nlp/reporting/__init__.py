@@ -1,0 +1,1 @@
+"""Reporting: the paper's printed values, Table 1 beside ours, the report and the figures."""
