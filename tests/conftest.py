@@ -6,6 +6,7 @@ from pathlib import Path
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 import yaml
 
@@ -44,3 +45,30 @@ def seed_geometry():
 @pytest.fixture
 def spiral():
     return spiral_dict
+
+
+def recheck_case(entry: dict, out, scenario: dict, consistent: bool = False):
+    """A summary entry against its CSV, from the CSV alone (numpy, not the package's code).
+
+    The max force and energy recompute by the paper's definitions; every stroke and speed
+    limit of the resolved ``scenario`` holds within 1e-6; held base lengths never move; with
+    ``consistent``, det(J2) keeps one sign. Returns the CSV's columns.
+    """
+    from prpr_nlp.io.files import read_steps_csv
+
+    s = read_steps_csv(Path(out) / entry["steps_csv"])
+    rho = np.column_stack([s[f"rho{i}{j}_m"] for j in (1, 2) for i in (1, 2, 3)])
+    tau = np.column_stack([s[f"tau{i}{j}_N"] for j in (1, 2) for i in (1, 2, 3)])
+    assert entry["max_force_N"] == pytest.approx(np.abs(tau).max(), rel=1e-12)
+    assert entry["energy_J"] == pytest.approx(np.abs(tau[:-1] * np.diff(rho, axis=0)).sum(), rel=1e-12)
+    lo, hi = scenario["manipulator"]["stroke_m"]
+    vmax = scenario["manipulator"]["max_speed_m_s"]
+    cols = slice(3, 6) if entry["manipulator"] == "3-RPR" else slice(0, 6)
+    assert rho[:, cols].min() >= lo - 1e-6 and rho[:, cols].max() <= hi + 1e-6
+    v = np.diff(rho, axis=0) / np.diff(s["t_s"])[:, None]
+    assert np.abs(v).max(initial=0.0) <= vmax + 1e-6
+    held = [int(f[0]) - 1 for f in entry["fixed"]]
+    assert np.ptp(rho[:, held], axis=0).max(initial=0) == 0.0
+    if consistent:
+        assert len(set(np.sign(s["det_J2"]))) == 1
+    return s

@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from conftest import SPIRAL, run_cli, spiral_dict, write_yaml
+from conftest import SPIRAL, recheck_case, run_cli, spiral_dict, write_yaml
 from prpr_nlp.evaluation.case_result import SUMMARY_FIELDS
 from prpr_nlp.evaluation.metrics import CSV_COLUMNS
 from prpr_nlp.io.files import read_steps_csv
@@ -59,12 +59,9 @@ def test_results_contract(seed_run):
 def test_reported_figures_recompute_from_the_csv(seed_run):
     """Max force and energy from the CSV alone, by the paper's definitions."""
     out, _ = seed_run
+    scenario = json.loads((out / "summary.json").read_text())["scenario"]
     for c in _cases(out).values():
-        s = read_steps_csv(out / c["steps_csv"])
-        rho = np.column_stack([s[f"rho{i}{j}_m"] for j in (1, 2) for i in (1, 2, 3)])
-        tau = np.column_stack([s[f"tau{i}{j}_N"] for j in (1, 2) for i in (1, 2, 3)])
-        assert c["max_force_N"] == pytest.approx(np.abs(tau).max(), rel=1e-12)
-        assert c["energy_J"] == pytest.approx(np.abs(tau[:-1] * np.diff(rho, axis=0)).sum(), rel=1e-12)
+        s = recheck_case(c, out, scenario)
         F = np.column_stack([s["fx_N"], s["fy_N"], s["mz_Nm"]])
         assert np.all(np.isfinite(F))
 

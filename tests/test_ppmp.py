@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from conftest import run_cli, spiral_dict, write_yaml
+from conftest import recheck_case, run_cli, spiral_dict, write_yaml
 from prpr_nlp.io import scenario as S
 from prpr_nlp.io.files import read_steps_csv
 from prpr_nlp.methods import ppmp
@@ -85,10 +85,15 @@ def test_step1_is_deterministic_and_seeded():
     x1 = ppmp.step1_initial(solver, model, tr, F, sc, case, False, {})
     x2 = ppmp.step1_initial(solver, model, tr, F, sc, case, False, {})
     np.testing.assert_array_equal(x1, x2)
+    # the seed chooses the Latin hypercube: another seed samples other starts
     sc2, *_ = _setup(41, multistart_points=8, local_searches=1, local_evaluations=12, seed=7)
-    stats = {}
-    ppmp.step1_initial(solver, model, tr, F, sc2, case, False, stats)
-    assert stats["step1_evaluations"] > 8
+    seeded = {}
+    for scen, seed in ((sc, 0), (sc2, 7)):
+        stats = {}
+        ppmp.step1_initial(solver, model, tr, F, scen, case, False, stats)
+        seeded[seed] = stats["step1_best_sample_N"]
+        assert stats["step1_evaluations"] >= 8 + 2 + 8  # corners, centre, [16]'s start, the samples
+    assert seeded[0] != seeded[7]
 
 
 def test_too_low_speed_limit_stops_at_the_first_infeasible_pose(tmp_path):
@@ -154,20 +159,11 @@ def test_table1_run_step1_no_worse_than_paper(table1_run):
 @pytest.mark.slow
 def test_table1_run_figures_recompute_from_csv_and_meet_constraints(table1_run):
     out, _, cases = table1_run
+    scenario = json.loads((out / "summary.json").read_text())["scenario"]
     for c in cases.values():
         if c["status"] != "ok":
             continue
-        s = read_steps_csv(out / c["steps_csv"])
-        rho = np.column_stack([s[f"rho{i}{j}_m"] for j in (1, 2) for i in (1, 2, 3)])
-        tau = np.column_stack([s[f"tau{i}{j}_N"] for j in (1, 2) for i in (1, 2, 3)])
-        assert c["max_force_N"] == pytest.approx(np.abs(tau).max(), rel=1e-12)
-        assert c["energy_J"] == pytest.approx(np.abs(tau[:-1] * np.diff(rho, axis=0)).sum(), rel=1e-12)
-        cols = slice(3, 6) if c["manipulator"] == "3-RPR" else slice(0, 6)
-        assert rho[:, cols].min() >= 0.01 - 1e-6 and rho[:, cols].max() <= 0.29 + 1e-6
-        v = np.diff(rho, axis=0) / np.diff(s["t_s"])[:, None]
-        assert np.abs(v).max() <= 0.15 + 1e-6
-        held = [int(f[0]) - 1 for f in c["fixed"]]
-        assert np.ptp(rho[:, held], axis=0).max(initial=0) == 0.0
+        recheck_case(c, out, scenario)
 
 
 @pytest.mark.slow

@@ -10,6 +10,7 @@ and the value.
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
+import json
 from pathlib import Path
 import re
 
@@ -114,10 +115,11 @@ class Scenario:
         raise KeyError(f"no case {key!r} in scenario {self.name!r} (cases: {', '.join(c.id for c in self.cases)})")
 
     def to_dict(self) -> dict:
-        """The fully resolved scenario, every default filled in (JSON-ready)."""
+        """The fully resolved scenario, every default filled in, as summary.json holds it
+        (lists, not tuples: what JSON reads back)."""
         d = asdict(self)
         d.pop("base_dir")
-        return d
+        return json.loads(json.dumps(d))
 
     def build_trajectory(self) -> Trajectory:
         return build_trajectory(self.trajectory, self.base_dir)

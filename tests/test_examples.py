@@ -1,0 +1,51 @@
+"""Every example runs as a user would run it, and every scenario in configs/ runs.
+
+The long scenarios run through the API with fewer poses; the quick start runs as it is.
+"""
+
+from pathlib import Path
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from conftest import ROOT
+import prpr_nlp
+
+EXAMPLES = sorted((ROOT / "examples").glob("*.py"))
+CONFIGS = sorted(p for p in (ROOT / "configs").glob("*.yaml") if not p.name.startswith("sweep"))
+
+
+@pytest.mark.parametrize("script", EXAMPLES, ids=[p.stem for p in EXAMPLES])
+def test_example_runs(script, tmp_path):
+    p = subprocess.run([sys.executable, str(script), str(tmp_path / "out")], capture_output=True, text=True,
+                       cwd=tmp_path, timeout=600)
+    assert p.returncode == 0, p.stderr
+    assert "Traceback" not in p.stderr
+    pngs = list((tmp_path / "out").glob("*.png"))
+    assert pngs and all(f.stat().st_size > 10_000 for f in pngs)
+
+
+def test_the_examples_are_the_three_concepts():
+    assert [p.stem for p in EXAMPLES] == ["own_figure", "ppmp_vs_global", "solve_one_case"]
+
+
+@pytest.mark.parametrize("config", CONFIGS, ids=[p.stem for p in CONFIGS])
+def test_every_config_runs(config, tmp_path):
+    """At 41 poses (the quick start at its own 101), every case of the file, into a folder, read back."""
+    poses = {} if config.name == "quickstart.yaml" else {"trajectory": {"poses": 41}}
+    sc = prpr_nlp.load_scenario(config, **poses)
+    run = prpr_nlp.run(sc, out=tmp_path / "out", jobs=2)
+    assert len(run) == len(sc.cases) and all(c.ok for c in run), run.table()
+    back = prpr_nlp.load_results(tmp_path / "out")
+    for a, b in zip(run, back):
+        assert (a.case, a.status, a.max_force_N, a.energy_J) == (b.case, b.status, b.max_force_N, b.energy_J)
+        np.testing.assert_array_equal(a.tau, b.tau)
+
+
+def test_configs_are_found_from_the_package():
+    assert (prpr_nlp.configs_dir() / "spiral.yaml").is_file()
+    assert (prpr_nlp.configs_dir() / "quickstart.yaml").is_file()
+    p = subprocess.run([sys.executable, "-m", "prpr_nlp", "configs"], capture_output=True, text=True, cwd="/")
+    assert p.returncode == 0 and Path(p.stdout.strip()) == prpr_nlp.configs_dir()
