@@ -6,8 +6,8 @@
 Without an argument the quick-start scenario is run first, into ./results.
 """
 
-import sys
 from pathlib import Path
+import sys
 
 import matplotlib
 

@@ -7,8 +7,8 @@ model, at the poses and between them.
     python examples/ppmp_vs_global.py [OUT_DIR]
 """
 
-import sys
 from pathlib import Path
+import sys
 
 import matplotlib
 

@@ -3,8 +3,8 @@
     python examples/solve_one_case.py [OUT_DIR]
 """
 
-import sys
 from pathlib import Path
+import sys
 
 import matplotlib
 

@@ -140,3 +140,8 @@ def test_help_shows_numpy_style_docstrings():
         assert "Parameters" in doc or "Returns" in doc, f.__name__
     for f in (prpr_nlp.load_scenario, prpr_nlp.solve):
         assert "Examples" in f.__doc__
+
+
+def test_the_api_reference_is_the_docstrings():
+    p = subprocess.run([sys.executable, str(ROOT / "docs" / "make_api.py"), "--check"], capture_output=True, text=True)
+    assert p.returncode == 0, "docs/api.md is out of date: run python docs/make_api.py"

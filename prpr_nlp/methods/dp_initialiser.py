@@ -169,7 +169,7 @@ def dp_paths(model: Model, tr, F, fixed, stroke, max_speed: float, cell: float, 
 def _backtrack(V: np.ndarray, allowed: np.ndarray) -> np.ndarray:
     """Grid indices of an optimal path: from the best end point, the best allowed
     predecessor; ties go to the nearest, so the path does not wander where the cost is flat."""
-    N, n_g = V.shape[0], V.shape[1]
+    N = V.shape[0]
     idx = np.zeros((N, 3), dtype=int)
     idx[-1] = np.unravel_index(int(np.argmin(V[-1])), V[-1].shape)
     for k in range(N - 1, 0, -1):
