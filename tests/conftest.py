@@ -42,9 +42,6 @@ def seed_geometry():
     return load_scenario(SPIRAL).manipulator.geometry
 
 
-@pytest.fixture
-def spiral():
-    return spiral_dict
 
 
 def recheck_case(entry: dict, out, scenario: dict, consistent: bool = False):

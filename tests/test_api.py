@@ -145,3 +145,19 @@ def test_help_shows_numpy_style_docstrings():
 def test_the_api_reference_is_the_docstrings():
     p = subprocess.run([sys.executable, str(ROOT / "docs" / "make_api.py"), "--check"], capture_output=True, text=True)
     assert p.returncode == 0, "docs/api.md is out of date: run python docs/make_api.py"
+
+
+def test_the_seed_defaults_have_one_source():
+    """configs/spiral.yaml lists every key for the reader: each value is the schema's default, and the paper's
+    case study (reporting.paper.SEED_CASE_STUDY, a reference) is what the schema resolves by default."""
+    import yaml
+
+    from prpr_nlp.io.schema import MANIPULATOR_KEYS, SOLVER_KEYS
+    from prpr_nlp.reporting.paper import SEED_CASE_STUDY, differences_from_seed
+
+    listed = yaml.safe_load(SPIRAL.read_text())
+    for section, keys in (("manipulator", MANIPULATOR_KEYS), ("solver", SOLVER_KEYS)):
+        for k, v in listed[section].items():
+            assert v == keys[k][1], f"{section}.{k}: spiral.yaml says {v!r}, the schema's default is {keys[k][1]!r}"
+    default = prpr_nlp.load_scenario({"cases": [{"method": "evaluate", "manipulator": "3-RPR"}]}).to_dict()
+    assert differences_from_seed(default) == [] and set(SEED_CASE_STUDY) <= set(default)
