@@ -21,16 +21,12 @@ from .methods import threads as threads_mod
 from .model import Model
 
 
-def run_case(scenario, case, tr, F, models: dict | None = None) -> CaseResult:
+def run_case(scenario, case, tr, F) -> CaseResult:
     """Solve one case of ``scenario`` on trajectory ``tr`` under the wrench ``F`` (N, 3).
 
-    ``models`` caches the :class:`~prpr_nlp.model.Model` of each manipulator kind between
-    calls. The wall time is the case's whole time: the method and the checks of its result.
+    The wall time is the case's whole time: the method and the checks of its result.
     """
-    models = {} if models is None else models
-    if case.manipulator not in models:
-        models[case.manipulator] = Model(scenario.manipulator.geometry, case.manipulator)
-    model = models[case.manipulator]
+    model = Model.of(scenario.manipulator.geometry, case.manipulator)
     t0 = time.perf_counter()
     sol = registry.method(case.method)(scenario, case, model, tr, F)
     interrupt.check()
@@ -45,13 +41,9 @@ def _worker_init(threads: int) -> None:
     threads_mod.grant(threads)
 
 
-#: Models built in this worker process, reused by its later cases (as a serial run does).
-_WORKER_MODELS: dict = {}
-
-
 def _run_one(scenario, case):
     tr = scenario.build_trajectory()
-    return run_case(scenario, case, tr, scenario.build_wrench(tr), _WORKER_MODELS)
+    return run_case(scenario, case, tr, scenario.build_wrench(tr))
 
 
 def run_cases(scenario, cases, tr, F, jobs: int, on_result) -> None:
@@ -64,9 +56,8 @@ def run_cases(scenario, cases, tr, F, jobs: int, on_result) -> None:
     propagates; what finished has been handed to ``on_result``.
     """
     if jobs <= 1 or len(cases) <= 1:
-        models: dict = {}
         for j, case in enumerate(cases):
-            on_result(j, run_case(scenario, case, tr, F, models))
+            on_result(j, run_case(scenario, case, tr, F))
         return
     jobs = min(jobs, len(cases))
     share = max(1, (os.cpu_count() or 1) // jobs)

@@ -231,7 +231,7 @@ def _check_reachable(sc: Scenario, tr: Trajectory) -> None:
     lo, hi = sc.manipulator.stroke_m
     first = None  # (pose, kind, leg, rmin, rmax): the earliest unreachable pose over the kinds used
     for kind in sorted({c.manipulator for c in sc.cases}):
-        model = Model(sc.manipulator.geometry, kind)
+        model = Model.of(sc.manipulator.geometry, kind)
         rmin, rmax = model.reach_bounds(tr.P, tr.phi, (lo, hi))
         bad = (rmin > hi + 1e-12) | (rmax < lo - 1e-12) | ~np.isfinite(rmin)
         if bad.any():

@@ -17,6 +17,7 @@ Notation follows the paper (Section 3.1) and ``conventions.md``:
 
 from __future__ import annotations
 
+import functools
 import math
 
 import casadi as ca
@@ -113,6 +114,13 @@ class Model:
         outs = [ex[k] for k in self.OUTPUTS[:5]] + [ca.vec(ex["A"]), ca.vec(ex["B"]), ca.vec(ex["J2T"])]
         self.pose = ca.Function("pose", [P, phi, rho1, F], outs, list(self.INPUTS), list(self.OUTPUTS))
         self._maps: dict[int, ca.Function] = {}
+
+    @classmethod
+    @functools.cache
+    def of(cls, geometry: Geometry, manipulator: str = PRPR) -> "Model":
+        """The one model of this geometry and kind in this process: its CasADi functions, and the
+        solvers the methods build on them (cached by model), are made once and reused."""
+        return cls(geometry, manipulator)
 
     def expressions(self, P, phi, rho1, F):
         """Symbolic expressions of one pose, for building optimisation problems."""

@@ -139,7 +139,7 @@ def landscape_figure(run, fixed, poses=None, n1: int = 401, n2: int = 141):
     poses = default_poses(steps) if poses is None else [k for k in poses if 0 <= k < nrows(steps)]
     if not poses:
         return None
-    model = Model(geometry_of(run.scenario), PRPR)
+    model = Model.of(geometry_of(run.scenario), PRPR)
     lo, hi = stroke_of(run.scenario)
     grids = [(k, *_grid(model, steps, k, free, lo, hi, n1, n2)) for k in poses]
     finite = np.concatenate([g[4][np.isfinite(g[4])].ravel() for g in grids])

@@ -96,7 +96,7 @@ def manipulator_figure(case, poses=None, ax=None) -> Figure:
     """The manipulator at a few poses of a case (base, rails, A_i, legs A_iB_i, platform,
     applied force); into ``ax`` (one pose, the first of ``poses``) if given."""
     scenario, steps = case.scenario, case.steps
-    model = Model(geometry_of(scenario), case.manipulator)
+    model = Model.of(geometry_of(scenario), case.manipulator)
     ks = manipulator_poses(steps) if poses is None else list(poses)
     if ax is not None:
         ks = ks[:1]
@@ -125,7 +125,7 @@ def manipulator_figure(case, poses=None, ax=None) -> Figure:
 def animate_case(case, path: Path, max_frames: int = MAX_FRAMES) -> Path:
     """``<case>.gif``: the manipulator following the trajectory, at most ``max_frames`` frames."""
     scenario, steps = case.scenario, case.steps
-    model = Model(geometry_of(scenario), case.manipulator)
+    model = Model.of(geometry_of(scenario), case.manipulator)
     n = nrows(steps)
     ks = np.unique(np.round(np.linspace(0, n - 1, min(max_frames, n))).astype(int))
     geo = manipulator_geometry(model, steps, ks)

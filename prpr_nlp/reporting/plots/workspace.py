@@ -17,7 +17,7 @@ def workspace_grid(scenario: dict, phi: float, n: int = 241):
 
     ``margin`` is the smallest distance (m) of the three ``rho_i2`` to the ends of the stroke, negative
     outside the stroke: the workspace is ``margin >= 0``."""
-    model = Model(geometry_of(scenario), RPR)
+    model = Model.of(geometry_of(scenario), RPR)
     lo, hi = stroke_of(scenario)
     g = model.geometry
     reach = hi + g.platform_radius_m
