@@ -136,8 +136,14 @@ def solve(scenario: Scenario, method: str, fixed=(), *, case: str | None = None,
     else:
         raw = {"method": method, **options}
         if options.get("manipulator") != "3-RPR" and (fixed or method != "evaluate"):
-            raw["fixed"] = list(fixed)
-        one = scenario_io.from_dict({**scenario.to_dict(), "cases": [raw]}, base_dir=scenario.base_dir)
+            raw["fixed"] = [fixed] if isinstance(fixed, str) else list(fixed)
+        try:
+            one = scenario_io.from_dict({**scenario.to_dict(), "cases": [raw]}, base_dir=scenario.base_dir)
+        except ScenarioError as exc:  # name the keyword argument, not the case list solve() made
+            if exc.path.startswith("cases[0]."):
+                raise ScenarioError(exc.path[len("cases[0]."):], exc.problem, exc.value,
+                                    show_value=", got " in str(exc)) from None
+            raise
         spec = one.cases[0]
     tr = scenario.build_trajectory()
     with interrupt.handling_signals():

@@ -89,12 +89,16 @@ def test_cases_by_id_and_index_and_overrides():
     assert prpr_nlp.Scenario.from_dict(spiral_dict(41)) == prpr_nlp.load_scenario(spiral_dict(41))
     one = prpr_nlp.solve(sc, method="ppmp", case="printed_21")
     assert one.case == "printed_21" and one.initial == "given"
+    # one held actuator may be given as a string
+    assert prpr_nlp.solve(sc, method="ppmp", fixed="21", initial="given",
+                          initial_rho1_m=[0.259, 0.29, 0.017]).fixed == ["21"]
 
 
 @pytest.mark.parametrize("call,error,match", [
-    (lambda sc: prpr_nlp.solve(sc, method="nope"), prpr_nlp.ScenarioError, r"cases\[0\]\.method: must be one of"),
+    (lambda sc: prpr_nlp.solve(sc, method="nope"), prpr_nlp.ScenarioError, r"^method: must be one of"),
     (lambda sc: prpr_nlp.solve(sc, method="ppmp", fixed=["12"]), prpr_nlp.ScenarioError,
-     r'cases\[0\]\.fixed\[0\]: must be "11", "21" or "31"'),
+     r'^fixed\[0\]: must be "11", "21" or "31"'),
+    (lambda sc: prpr_nlp.solve(sc, method="ppmp", bogus=1), prpr_nlp.ScenarioError, r"^bogus: unknown key"),
     (lambda sc: prpr_nlp.solve(sc, method="evaluate"), ValueError, "initial_rho1_m: is required"),
     (lambda sc: prpr_nlp.run(sc, methods=["nope"]), prpr_nlp.ScenarioError, "methods: unknown method"),
     (lambda sc: prpr_nlp.run(sc, jobs=0), prpr_nlp.PrprError, "jobs: must be at least 1"),

@@ -1,7 +1,6 @@
 """The layout shows the architecture: imports point down only, no cycle, modules one can read in a sitting."""
 
 import ast
-from pathlib import Path
 
 import pytest
 
