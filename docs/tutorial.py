@@ -163,7 +163,9 @@ print(f"within 0.0004 m of det = 0 the largest force is at least {fmax[near].min
 assert near.any() and fmax[near].min() > 5 * fmax[i_min]   # near the singular curve the forces explode
 
 # %% [markdown]
-# Both signs of `det(J2)` are good places to be: there is a low valley on each side of the black curve. A
+# The blank band is where leg 2's distal length would be below its stroke: its base point `A_2` passes under
+# `B_2`, `n_22` flips, and `det(J2)` changes sign across the band too (the dotted part of the curve). Elsewhere,
+# both signs of `det(J2)` are good places to be: there is a low valley on each side of the black curve. A
 # trajectory may use either, but a physical motion cannot pass from one to the other without crossing the curve,
 # where the forces are unbounded. Keep this picture in mind for section 2.
 #
@@ -598,14 +600,25 @@ for n in (11, 101, 201, 401):
 for lifted in (False, True):   # everything grows in proportion to the number of poses
     assert all(3.9 < nnz[401, lifted][i] / nnz[101, lifted][i] < 4.1 for i in (0, 1))
 
-fig, axs = plt.subplots(1, 2, figsize=(11, 5))
+fig, axs = plt.subplots(1, 3, figsize=(15, 5))
 for a, lifted in zip(axs, (False, True)):
     o, jac, _ = sizes(11, lifted)
     r_, c_ = jac.get_triplet()
     a.plot(c_, r_, "s", ms=1.5)
     a.invert_yaxis()
-    a.set(xlabel="variable", ylabel="constraint", title=f"{'lifted' if lifted else 'condensed'}, 11 poses: "
+    a.set(xlabel="variable", ylabel="constraint", title=f"{'lifted' if lifted else 'condensed'}, 11 poses:\n"
           f"{o.nx} variables, {o.ng} constraints")
+# the lifted pattern again, variables and constraints reordered pose by pose: a band, and t's column
+n_p = 11
+var_pose = np.concatenate([np.repeat(np.arange(n_p), 3), [n_p], np.repeat(np.arange(n_p), 3)])  # X, t, tau2
+r_, c_ = (np.asarray(v) for v in jac.get_triplet())
+row_pose = np.full(o.ng, float(n_p))
+np.minimum.at(row_pose, r_, np.where(var_pose[c_] < n_p, var_pose[c_], n_p).astype(float))
+col_order, row_order = np.argsort(var_pose, kind="stable"), np.argsort(row_pose, kind="stable")
+axs[2].plot(np.argsort(col_order)[c_], np.argsort(row_order)[r_], "s", ms=1.5)
+axs[2].invert_yaxis()
+axs[2].set(xlabel="variable (pose by pose)", ylabel="constraint (pose by pose)",
+           title="lifted, 11 poses:\nreordered pose by pose")
 plt.show()
 
 # %% [markdown]
@@ -652,6 +665,12 @@ plt.show()
 # 6. **Tighten the guard.** Set `margin = 0.02` and rebuild. *Observe:* with `det(J2)` in metres, 0.02 m is a large
 #    fraction of the values in section 1's landscape; the feasible set shrinks and the optimum rises, or the
 #    problem becomes infeasible for one sign.
+# 7. **Make stage 2 exact.** Replace the smoothed energy of section 4 by slack variables:
+#    `E = opti.variable(6, N - 1)`, `opti.subject_to(ca.vec(E - work) >= 0)`, `opti.subject_to(ca.vec(E + work)
+#    >= 0)`, `opti.minimize(ca.sum1(ca.sum2(E)))` (on a fresh NLP, solved to its stage-1 optimum first).
+#    *Observe:* 6(N-1) more variables and 12(N-1) more constraints; the exact energy a little lower than the
+#    smoothed stage 2's (measured once at 101 poses: 160.2 J against 160.8 J), and a slower solve (457
+#    iterations in 18 s against 572 in 8 s, same start and options).
 
 # %%
 print(f"notebook run time so far: {time.perf_counter() - T_START:.0f} s")
