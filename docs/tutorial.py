@@ -462,9 +462,10 @@ plt.show()
 #
 # The absolute value is smoothed, `|w| ~ sqrt(w^2 + eps^2) - eps` with `eps = 0.01 J` per term, so stage 2
 # minimises a *surrogate* of the energy (the printed energies are always the exact sum). The exact alternative
-# (variables `E_jk >= w_jk`, `E_jk >= -w_jk`, minimise `sum E_jk`) adds 6(N-1) variables and 12(N-1) constraints,
-# and made IPOPT about 50 times slower on this problem. The start is a stage-1 optimum with many constraints
-# active; IPOPT's monotone barrier update and warm-start options keep it from leaving that point.
+# (variables `E_jk >= w_jk`, `E_jk >= -w_jk`, minimise `sum E_jk`) adds 6(N-1) variables and 12(N-1) constraints;
+# in the package it made IPOPT about 50 times slower (exercise 7 measures it here). The start is a stage-1
+# optimum with many constraints active; IPOPT's monotone barrier update and warm-start options keep it from
+# leaving that point.
 
 # %%
 opti = nlp["opti"]
