@@ -230,8 +230,17 @@ R_pass = ppmp_pass(rho1_0)
 s_pass = summary(R_pass)
 print(f"one pass from {rho1_0}: {s_pass['max_N']:.1f} N at the poses, {s_pass['crossings']} sign change(s) of "
       f"det(J2), {time.perf_counter() - t0:.1f} s")
+# the package's step 2 from the same start (a projected Newton method, not IPOPT) finds the same pass
+pkg_pass = prpr_nlp.solve(sc, method="ppmp", fixed=[], initial="given", initial_rho1_m=list(rho1_0))
+differ = np.flatnonzero(np.abs(pkg_pass.rho1 - R_pass).max(axis=1) > 1e-3)
+print(f"the package's ppmp from the same start: {pkg_pass.max_force_N:.1f} N, {pkg_pass.singularity_crossings} sign "
+      f"change(s); the base lengths differ by more than 1 mm at pose(s) {differ.tolist()} only")
+assert abs(pkg_pass.max_force_N - s_pass["max_N"]) < 1e-3 * s_pass["max_N"] and len(differ) <= 2
 
 # %% [markdown]
+# Where the two passes differ, they differ by a jump between the valleys of section 1: the same jump, one pose
+# apart (see below).
+#
 # **Step 1, the outer search (Eq. 7).** The pass depends on its start `rho1(0)`. The paper chooses the start
 # that minimises the largest force of the whole pass, `max_k |tau_k|`, by a multistart of a local solver (MATLAB's
 # *MultiStart* with *fmincon*, 30 points). Seen as optimisation it is an *outer* problem whose objective is a
