@@ -163,7 +163,7 @@ print(f"within 0.0004 m of det = 0 the largest force is at least {fmax[near].min
 assert near.any() and fmax[near].min() > 5 * fmax[i_min]   # near the singular curve the forces explode
 
 # %% [markdown]
-# The blank band is where leg 2's distal length would be below its stroke: its base point `A_2` passes under
+# The blank band is where leg 2's distal length would be below its stroke: its base point `A_2` passes close by
 # `B_2`, `n_22` flips, and `det(J2)` changes sign across the band too (the dotted part of the curve). Elsewhere,
 # both signs of `det(J2)` are good places to be: there is a low valley on each side of the black curve. A
 # trajectory may use either, but a physical motion cannot pass from one to the other without crossing the curve,
@@ -457,10 +457,14 @@ ax[1].axhline(t_opt, color="k", ls=":", label="t*")
 ax[1].set(xlabel="t (s)", ylabel="|tau| (N)", title="the six forces at the optimum")
 ax[1].legend()
 plt.show()
+active = np.flatnonzero(tau_opt.max(axis=1) >= (1 - 1e-3) * t_opt)
+print(f"poses within 0.1 % of t*: {active.tolist()}")
 
 # %% [markdown]
-# The optimum is flat: many poses reach `t*` (the epigraph is active at each of them). That is typical of a
-# min-max problem, and it is why the answer is not unique away from those poses: the subject of section 4.
+# Only a few poses reach `t*` (there the epigraph is active); everywhere else the forces are below it, and stage
+# 1 does not care how the lengths move there. That is typical of a min-max problem, and it is why the optimum is
+# not unique away from the worst poses: the package's solution and this one have the same `t*` but base lengths
+# up to many millimetres apart. Section 4 uses that freedom.
 #
 # ## 4. Stage 2: the cheapest trajectory at the same largest force
 #
