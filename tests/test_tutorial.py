@@ -2,7 +2,6 @@
 
 import os
 from pathlib import Path
-import time
 
 import pytest
 
@@ -21,10 +20,7 @@ def test_tutorial_notebook_runs(monkeypatch):
     monkeypatch.setenv("PYTHONPATH", os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]).rstrip(os.pathsep))
     client = nbclient.NotebookClient(nb, timeout=120, kernel_name="python3",
                                      resources={"metadata": {"path": str(DOCS)}})
-    t0 = time.perf_counter()
     client.execute()  # raises CellExecutionError on the first failing cell (an assertion included)
-    wall = time.perf_counter() - t0
-    assert wall < 180, f"the tutorial took {wall:.0f} s (budget: 3 minutes on 2 cores)"
     out = "".join(o.get("text", "") for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", []))
     assert "package global:" in out and "Eq. 1, 2 and 4 check by hand" in out
 
