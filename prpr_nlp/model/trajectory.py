@@ -8,7 +8,10 @@ arc length (conventions.md: ``dt_k = (s_{k+1} - s_k) / v``).
 from __future__ import annotations
 
 from dataclasses import dataclass
+import hashlib
 import math
+from pathlib import Path
+import stat
 
 import numpy as np
 
@@ -91,19 +94,78 @@ def waypoints(points_m, speed_m_s, phi_deg):
     return _timed(P, tangent, s, math.radians(phi_deg), speed_m_s)
 
 
+class WaypointError(ValueError):
+    """A waypoint CSV that cannot be used; the message names the line, never quotes the file."""
+
+
+#: Largest waypoint CSV read (bytes): about a million waypoints.
+MAX_WAYPOINT_BYTES = 64 * 1024 * 1024
+
+
+def file_digest(path) -> str:
+    """``"sha256:<hex>"`` of a file's content (what a resume compares)."""
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return f"sha256:{h.hexdigest()}"
+
+
 def read_waypoints_csv(path) -> np.ndarray:
-    """Read ``x_m,y_m`` rows (a header line is allowed) into an (N, 2) array."""
-    rows = []
-    with open(path, newline="") as fh:
-        for lineno, text in enumerate(fh, 1):
-            text = text.strip()
-            if not text or text.startswith("#"):
+    """Read ``x_m,y_m`` rows into an (N, 2) array.
+
+    The first line may be the header ``x_m,y_m`` (checked by name: no other header is
+    read); lines that are blank or start with ``#`` are skipped. Every row has the two
+    columns, finite, and differs from the row before it. Errors name the line and never
+    quote the file (which may not be a waypoint CSV at all).
+    """
+    p = Path(path)
+    st = p.stat()
+    if not stat.S_ISREG(st.st_mode):
+        raise WaypointError("is not a regular file")
+    if st.st_size > MAX_WAYPOINT_BYTES:
+        raise WaypointError(f"file of {st.st_size} bytes exceeds the limit of {MAX_WAYPOINT_BYTES} bytes")
+    with open(p, "rb") as fh:
+        data = fh.read(MAX_WAYPOINT_BYTES + 1)
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = data[: exc.start].count(b"\n") + 1
+        raise WaypointError(f"line {line}: not UTF-8 text") from None
+    rows, lines = [], []
+    first = True
+    for lineno, line in enumerate(text.splitlines(), 1):
+        line = line.strip()
+        if not line or line.startswith("#"):
+            continue
+        parts = [q.strip() for q in line.split(",")]
+        if first:
+            first = False
+            if not _numeric(parts[0]):
+                if [q.lower() for q in parts] != ["x_m", "y_m"]:
+                    raise WaypointError(f"line {lineno}: the header must be x_m,y_m (two columns, x first)")
                 continue
-            parts = [p.strip() for p in text.split(",")]
-            try:
-                rows.append([float(parts[0]), float(parts[1])])
-            except (ValueError, IndexError):
-                if lineno == 1 and not rows:
-                    continue  # header
-                raise ValueError(f"line {lineno}: expected 'x_m,y_m', got {text!r}") from None
+        if len(parts) != 2:
+            raise WaypointError(f"line {lineno}: expected 2 columns (x_m,y_m), got {len(parts)}")
+        try:
+            x, y = float(parts[0]), float(parts[1])
+        except ValueError:
+            raise WaypointError(f"line {lineno}: x_m and y_m must be numbers") from None
+        if not (math.isfinite(x) and math.isfinite(y)):
+            raise WaypointError(f"line {lineno}: x_m and y_m must be finite")
+        if rows and rows[-1] == [x, y]:
+            raise WaypointError(f"line {lineno}: repeats the waypoint of line {lines[-1]} (successive waypoints "
+                                "must differ)")
+        rows.append([x, y])
+        lines.append(lineno)
+    if len(rows) < 2:
+        raise WaypointError(f"needs at least 2 waypoints, got {len(rows)}")
     return np.asarray(rows, float).reshape(-1, 2)
+
+
+def _numeric(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True

@@ -1,0 +1,225 @@
+"""Issue 15: a careless or hostile user. Each test reproduces one numbered defect of the
+issue through the command line (or the API) and checks the documented behaviour
+(docs/results.md): one line and exit 2, an honest status, or exit 130 with the
+finished cases kept."""
+
+import json
+import os
+from pathlib import Path
+import signal
+import stat
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from conftest import ROOT, run_cli, spiral_dict, write_yaml
+import prpr_nlp
+from prpr_nlp import api, cli
+from prpr_nlp.evaluation.metrics import energy, max_force
+from prpr_nlp.io.files import read_steps_csv
+
+EVALUATE = [{"method": "evaluate", "initial_rho1_m": [0.29, 0.29, 0.29]}]
+GIVEN = {"method": "ppmp", "initial": "given", "initial_rho1_m": [0.054, 0.202, 0.290]}
+CASE_CSV = "cases/evaluate_fixed-11-21-31.csv"
+
+
+def _summary(out):
+    return json.loads((Path(out) / "summary.json").read_text())
+
+
+def _one_line(p, code=2):
+    lines = p.stderr.strip().splitlines()
+    assert p.returncode == code, p.stderr
+    assert len(lines) == 1 and lines[0].startswith("error: ") and "Traceback" not in p.stderr, p.stderr
+    return lines[0]
+
+
+def assert_folder_matches_summary(out):
+    """Every file of the folder belongs to its summary, and every entry matches its CSV."""
+    out = Path(out)
+    doc = _summary(out)
+    entries = doc["cases"]
+    referenced = {e["steps_csv"] for e in entries if e["steps_csv"]}
+    on_disk = {f"cases/{p.name}" for p in (out / "cases").iterdir()} if (out / "cases").is_dir() else set()
+    assert on_disk == referenced, (on_disk, referenced)
+    allowed = {"summary.json", "summary.csv", "table1.md", "report.md", "cases", "figures"}
+    assert {p.name for p in out.iterdir()} <= allowed, sorted(p.name for p in out.iterdir())
+    for e in entries:
+        if e["status"] == "interrupted":
+            assert e["steps_csv"] == "" and e["max_force_N"] is None
+            continue
+        s = read_steps_csv(out / e["steps_csv"])
+        n = len(s["k"])
+        assert (e["max_force_N"] is None) == (n == 0), e["case"]
+        if n:
+            assert e["max_force_N"] == pytest.approx(max_force(s), rel=1e-12), e["case"]
+            assert e["energy_J"] == pytest.approx(energy(s), rel=1e-12, abs=1e-12), e["case"]
+    return doc
+
+
+def _evaluate_run(tmp_path, name="out", poses=41, **kw):
+    scenario = write_yaml(tmp_path / f"{name}.yaml", spiral_dict(poses, cases=EVALUATE, **kw))
+    out = tmp_path / name
+    p = run_cli("run", scenario, "--out", out, "--quiet")
+    assert p.returncode == 0, p.stderr
+    return scenario, out
+
+
+# --- 1, 11, 23: interrupts wherever they land -----------------------------------------
+
+def _signal_after(args, delay, sig=signal.SIGINT, cwd=ROOT):
+    env = dict(os.environ, MPLBACKEND="Agg")
+    proc = subprocess.Popen([sys.executable, "-m", "prpr_nlp", *map(str, args)], stderr=subprocess.PIPE,
+                            text=True, cwd=cwd, env=env)
+    time.sleep(delay)
+    proc.send_signal(sig)
+    _, err = proc.communicate(timeout=180)
+    return proc.returncode, err
+
+
+def _api_scenario(n_cases=3):
+    d = spiral_dict(41)
+    d["cases"] = [dict(GIVEN, id=f"c{j}") for j in range(n_cases)]
+    return prpr_nlp.load_scenario(d)
+
+
+# --- 2, 3, 5, 9: what a resume keeps --------------------------------------------------
+
+def _csv_run(tmp_path, rows):
+    csv = tmp_path / "w.csv"
+    csv.write_text("x_m,y_m\n" + "".join(f"{-0.02 + 0.04 * i / (rows - 1)!r},0.0\n" for i in range(rows)))
+    d = spiral_dict(cases=EVALUATE)
+    d["trajectory"] = {"kind": "csv", "path": "w.csv", "speed_m_s": 0.005, "phi_deg": 30}
+    scenario = write_yaml(tmp_path / "csv.yaml", d)
+    return scenario, csv
+
+
+# --- 4, 10, 21: the output folder -----------------------------------------------------
+
+
+# --- 6, 7, 20: honest statuses ---------------------------------------------------------
+
+
+def test_global_at_two_poses_is_one_line(tmp_path):
+    """Issue 15 #7."""
+    d = spiral_dict(cases=[{"method": "global", "fixed": ["11", "21"]}])
+    d["trajectory"].update(poses=2, beta_end_deg=10)
+    line = _one_line(run_cli("run", write_yaml(tmp_path / "s.yaml", d), "--out", tmp_path / "out", "--jobs", "2"))
+    assert line.startswith("error: cases[0].method: global needs at least 3 poses")
+
+
+# --- 8, 12-19: bounded, checked input --------------------------------------------------
+
+def test_non_utf8_scenario_is_one_line(tmp_path):
+    """Issue 15 #8."""
+    f = tmp_path / "s.yaml"
+    write_yaml(f, spiral_dict(41, cases=EVALUATE))
+    f.write_bytes(f.read_bytes().replace(b"name: spiral", b"name: caf\xe9"))
+    line = _one_line(run_cli("run", f, "--out", tmp_path / "out"))
+    assert "not UTF-8" in line and "0xe9" in line and "line 1" in line
+
+
+@pytest.mark.parametrize("kind", ["dev-zero", "fifo", "folder", "too-big"])
+def test_scenario_that_is_not_a_small_regular_file(tmp_path, kind):
+    """Issue 15 #13 and #16: /dev/zero, a FIFO, a folder, a huge file: one line, before reading it all."""
+    if kind == "dev-zero":
+        f = Path("/dev/zero")
+    elif kind == "fifo":
+        f = tmp_path / "fifo"
+        os.mkfifo(f)
+    elif kind == "folder":
+        f = tmp_path
+    else:
+        f = tmp_path / "big.yaml"
+        f.write_text("# " + "x" * (2 * 1024 * 1024) + "\n")
+    line = _one_line(run_cli("run", f, "--out", tmp_path / "out", timeout=60))
+    assert "regular file" in line or "exceeds the limit" in line
+
+
+def test_alias_bomb_is_refused_quickly_with_a_short_line(tmp_path):
+    """Issue 15 #14."""
+    levels = ["a: &a [1, 1, 1, 1, 1, 1, 1, 1, 1]"]
+    for p, c in zip("abcdefgh", "bcdefghi"):
+        levels.append(f"{c}: &{c} [{', '.join([f'*{p}'] * 9)}]")
+    f = tmp_path / "bomb.yaml"
+    f.write_text("\n".join(levels) + "\nname: *i\n")
+    t0 = time.monotonic()
+    line = _one_line(run_cli("run", f, "--out", tmp_path / "out"))
+    assert time.monotonic() - t0 < 30 and len(line) < 300
+    assert "through aliases" in line
+
+
+def test_long_values_are_cut_in_messages(tmp_path):
+    d = spiral_dict(41, cases=EVALUATE)
+    d["trajectory"]["speed_m_s"] = "x" * 100_000
+    line = _one_line(run_cli("run", write_yaml(tmp_path / "s.yaml", d), "--out", tmp_path / "out"))
+    assert len(line) < 300
+
+
+def test_yaml_12_floats_are_numbers(tmp_path):
+    """Issue 15 #17: 5e-3 is a number, as in YAML 1.2."""
+    f = tmp_path / "s.yaml"
+    write_yaml(f, spiral_dict(41, cases=EVALUATE))
+    f.write_text(f.read_text().replace("speed_m_s: 0.005", "speed_m_s: 5e-3"))
+    assert prpr_nlp.load_scenario(f).trajectory["speed_m_s"] == 0.005
+
+
+def test_duplicate_keys_are_refused_naming_key_and_line(tmp_path):
+    """Issue 15 #18."""
+    f = tmp_path / "s.yaml"
+    write_yaml(f, spiral_dict(41, cases=EVALUATE))
+    text = f.read_text()
+    f.write_text(text + "trajectory:\n  kind: line\n")
+    line = _one_line(run_cli("run", f, "--out", tmp_path / "out"))
+    n = len(text.splitlines()) + 1
+    assert f"duplicate key 'trajectory' at line {n}" in line
+
+
+@pytest.mark.parametrize("content,phrase", [
+    ("y_m,x_m\n0,0\n0.001,0\n", "line 1: the header must be x_m,y_m"),
+    ("x_m,y_m,z_m\n0,0,0\n0.001,0,0\n", "line 1: the header must be x_m,y_m"),
+    ("x_m,y_m\n0,0\n0.001,0,7\n", "line 3: expected 2 columns"),
+    ("x_m,y_m\n0,0\n0.001,0\nnan,0\n", "line 4: x_m and y_m must be finite"),
+    ("x_m,y_m\n0,0\n0.001,0\n0.001,0\n", "line 4: repeats the waypoint of line 3"),
+    ("root:$6$secret:19000:0:99999:7:::\n", "line 1: the header must be x_m,y_m"),
+])
+def test_waypoint_csv_errors_name_the_line_and_never_quote_the_file(tmp_path, content, phrase):
+    """Issue 15 #19."""
+    (tmp_path / "w.csv").write_text(content)
+    d = spiral_dict(cases=EVALUATE)
+    d["trajectory"] = {"kind": "csv", "path": "w.csv", "speed_m_s": 0.005, "phi_deg": 30}
+    line = _one_line(run_cli("run", write_yaml(tmp_path / "s.yaml", d), "--out", tmp_path / "out"))
+    assert phrase in line
+    assert "secret" not in line and "7" not in line.split("got")[0].split(":", 2)[-1]
+
+
+# --- 22, 23: files and processes ------------------------------------------------------
+
+
+def test_a_name_with_a_newline_is_refused(tmp_path):
+    """Issue 15 #23: report.md's title stays one line."""
+    line = _one_line(run_cli("run", write_yaml(tmp_path / "s.yaml", spiral_dict(41, cases=EVALUATE,
+                                                                                  name="a\n# injected")),
+                             "--out", tmp_path / "out"))
+    assert line.startswith("error: name: must be one line")
+
+
+def _children(pid):
+    kids = []
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                fields = (d / "stat").read_text().rsplit(")", 1)[1].split()
+                cmd = (d / "cmdline").read_bytes()
+            except OSError:
+                continue
+            if int(fields[1]) == pid and b"spawn_main" in cmd:
+                kids.append(int(d.name))
+    return kids
+
+
+# --- the results contract is stated once, in docs/results.md ---------------------------
+
