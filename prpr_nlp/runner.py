@@ -12,10 +12,13 @@ from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 import multiprocessing
 import os
 import signal
+import threading
 import time
 
+import numpy as np
+
 from . import interrupt
-from .evaluation.case_result import CaseResult, build_case_result
+from .evaluation.case_result import CaseResult, Solution, build_case_result
 from .methods import registry
 from .methods import threads as threads_mod
 from .model import Model
@@ -32,17 +35,36 @@ def run_case(scenario, case, tr, F, models: dict | None = None) -> CaseResult:
         models[case.manipulator] = Model(scenario.manipulator.geometry, case.manipulator)
     model = models[case.manipulator]
     t0 = time.perf_counter()
-    sol = registry.method(case.method)(scenario, case, model, tr, F)
+    try:
+        sol = registry.method(case.method)(scenario, case, model, tr, F)
+    except Exception as exc:  # noqa: BLE001 - a method's defect becomes the case's status, not the run's end
+        interrupt.check()  # CasADi reports an interruption as a RuntimeError of its own
+        text = " ".join(str(exc).split())
+        sol = Solution(rho1=np.zeros((0, 3)), status=f"failed: {type(exc).__name__} in method {case.method}",
+                       message=(text[:200] + " ...") if len(text) > 200 else text)
     interrupt.check()
     res = build_case_result(case, model, tr, F, sol, scenario, 0.0)
     res.wall_s = time.perf_counter() - t0
     return res
 
 
-def _worker_init(threads: int) -> None:
+#: Seconds between two looks of a worker at its parent (it exits when the parent is gone).
+WATCHDOG_S = 0.5
+
+
+def _watch_parent(parent: int) -> None:
+    while True:
+        time.sleep(WATCHDOG_S)
+        if os.getppid() != parent:  # the parent died (even by SIGKILL): nobody will read our result
+            os._exit(1)
+
+
+def _worker_init(threads: int, parent: int | None = None) -> None:
     # The parent owns Ctrl-C and SIGTERM: it records what finished and stops the workers.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     threads_mod.grant(threads)
+    threading.Thread(target=_watch_parent, args=(parent or os.getppid(),), daemon=True,
+                     name="prpr_nlp-parent-watchdog").start()
 
 
 #: Models built in this worker process, reused by its later cases (as a serial run does).
@@ -71,7 +93,7 @@ def run_cases(scenario, cases, tr, F, jobs: int, on_result) -> None:
     jobs = min(jobs, len(cases))
     share = max(1, (os.cpu_count() or 1) // jobs)
     pool = ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn"),
-                               initializer=_worker_init, initargs=(share,))
+                               initializer=_worker_init, initargs=(share, os.getpid()))
     try:
         pending = {pool.submit(_run_one, scenario, case): j for j, case in enumerate(cases)}
         while pending:

@@ -102,6 +102,18 @@ def _csv_run(tmp_path, rows):
 
 # --- 6, 7, 20: honest statuses ---------------------------------------------------------
 
+def test_guard_margin_not_met_is_not_ok(tmp_path):
+    """Issue 15 #6: a singularity guard that misses solver.guard_margin says so in the status."""
+    d = spiral_dict(41, cases=[dict(GIVEN, id="guarded", singularity_guard=True), dict(GIVEN, id="plain")])
+    d["solver"]["guard_margin"] = 1.0
+    out = tmp_path / "out"
+    p = run_cli("run", write_yaml(tmp_path / "s.yaml", d), "--out", out, "--quiet")
+    assert p.returncode == 0, p.stderr
+    cases = {c["case"]: c for c in assert_folder_matches_summary(out)["cases"]}
+    assert cases["guarded"]["status"].startswith("infeasible at pose")
+    assert "guard_margin" in cases["guarded"]["message"]
+    assert cases["plain"]["status"] == "ok"
+
 
 def test_global_at_two_poses_is_one_line(tmp_path):
     """Issue 15 #7."""
@@ -109,6 +121,41 @@ def test_global_at_two_poses_is_one_line(tmp_path):
     d["trajectory"].update(poses=2, beta_end_deg=10)
     line = _one_line(run_cli("run", write_yaml(tmp_path / "s.yaml", d), "--out", tmp_path / "out", "--jobs", "2"))
     assert line.startswith("error: cases[0].method: global needs at least 3 poses")
+
+
+def test_a_method_that_raises_gives_an_honest_status(monkeypatch):
+    """Issue 15 #7 (the class): a defect inside a method is the case's status, not the end of the run."""
+    from prpr_nlp import runner
+
+    real = runner.registry.method
+
+    def broken(*a):
+        raise TypeError("only 0-dimensional arrays can be converted to Python scalars")
+
+    monkeypatch.setattr(runner.registry, "method", lambda name: broken if name == "ppmp" else real(name))
+    d = spiral_dict(41, cases=EVALUATE + [dict(GIVEN, id="given")])
+    result = prpr_nlp.run(prpr_nlp.load_scenario(d))
+    assert result.cases[0].ok
+    assert result.cases[1].status == "failed: TypeError in method ppmp"
+    assert "0-dimensional" in result.cases[1].message
+
+
+def test_zero_length_leg_says_so():
+    """Issue 15 #20: rho_12 = 0 makes det(J2) NaN, not 'det(J2) = 0 exactly'."""
+    from prpr_nlp.model import Model
+
+    sc = prpr_nlp.load_scenario(spiral_dict(41, cases=EVALUATE))
+    model = Model(sc.manipulator.geometry)
+    ev = model.evaluate(np.zeros((1, 2)), np.radians([30.0]), np.full((1, 3), 0.15), np.zeros((1, 3)))
+    P = ev["A"][0, :, 0] - ev["B"][0, :, 0]  # the platform's point B_1 on the base joint A_1: rho_12 = 0
+    d = spiral_dict(cases=[{"method": "evaluate", "initial_rho1_m": [0.15, 0.15, 0.15]}])
+    d["manipulator"]["stroke_m"] = [0.0, 0.29]
+    d["trajectory"] = {"kind": "line", "start_m": [float(P[0]), float(P[1])],
+                       "end_m": [float(P[0]) + 0.002, float(P[1])], "poses": 3}
+    res = prpr_nlp.solve(prpr_nlp.load_scenario(d), case=None, method="evaluate", fixed=["11", "21", "31"],
+                         initial_rho1_m=[0.15, 0.15, 0.15])
+    assert res.status == "non-finite forces at pose 0"
+    assert "zero length" in res.message and "NaN" in res.message and "= 0 exactly" not in res.message
 
 
 # --- 8, 12-19: bounded, checked input --------------------------------------------------
@@ -219,6 +266,28 @@ def _children(pid):
             if int(fields[1]) == pid and b"spawn_main" in cmd:
                 kids.append(int(d.name))
     return kids
+
+
+def test_workers_exit_when_the_parent_is_killed(tmp_path):
+    """Issue 15 #23: after SIGKILL of the parent, --jobs 2 workers do not stay behind."""
+    d = spiral_dict(101)
+    d["cases"] = [{"method": "global", "fixed": ["11"]}, {"method": "global", "fixed": ["21"]}]
+    scenario = write_yaml(tmp_path / "s.yaml", d)
+    proc = subprocess.Popen([sys.executable, "-m", "prpr_nlp", "run", str(scenario), "--out", str(tmp_path / "o"),
+                             "--jobs", "2", "--quiet"], cwd=ROOT, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 60
+    while len(_children(proc.pid)) < 2:
+        assert time.monotonic() < deadline and proc.poll() is None
+        time.sleep(0.2)
+    workers = _children(proc.pid)
+    time.sleep(1.0)  # the workers are past their initialiser
+    proc.kill()
+    proc.wait()
+    deadline = time.monotonic() + 20
+    while any(Path(f"/proc/{w}").exists() and "Z" not in (Path(f"/proc/{w}/stat").read_text().split()[2:3] or [""])
+              for w in workers):
+        assert time.monotonic() < deadline, "workers outlived their parent"
+        time.sleep(0.2)
 
 
 # --- the results contract is stated once, in docs/results.md ---------------------------

@@ -224,6 +224,22 @@ def finite_or_none(obj):
     return obj
 
 
+def _non_finite_reason(steps: dict, k: int) -> str:
+    """Why the forces at pose ``k`` cannot be computed, in words."""
+    rho2 = [float(steps[f"rho{i}2_m"][k]) for i in (1, 2, 3)]
+    for i, r in enumerate(rho2):
+        if r == 0.0:
+            return (f"leg {i + 1} has zero length at pose {k} (rho_{i + 1}2 = 0): its direction, and with it "
+                    "det(J2) and the forces, are undefined (NaN)")
+    det = float(steps["det_J2"][k])
+    if math.isnan(det):
+        return f"det(J2) is undefined (NaN) at pose {k}"
+    if det == 0.0:
+        return f"det(J2) = 0 exactly at pose {k}: a singular configuration"
+    bad = [c for c in CSV_COLUMNS if not math.isfinite(float(steps[c][k]))]
+    return f"{', '.join(bad)} not finite at pose {k}"
+
+
 def build_case_result(case, model: Model, tr: Trajectory, F: np.ndarray, sol: Solution, scenario,
                       wall_s: float) -> CaseResult:
     """Evaluate a method's solution through the model and check it."""
@@ -235,7 +251,7 @@ def build_case_result(case, model: Model, tr: Trajectory, F: np.ndarray, sol: So
     finite = np.all(np.isfinite(np.column_stack([steps[c] for c in CSV_COLUMNS])), axis=1)
     if not finite.all():
         k = int(np.argmin(finite))
-        status, message = f"non-finite forces at pose {k}", "det(J2) = 0 exactly: a singular configuration"
+        status, message = f"non-finite forces at pose {k}", _non_finite_reason(steps, k)
         rho1 = rho1[:k]
         steps = {c: v[:k] for c, v in steps.items()}
     n = rho1.shape[0]

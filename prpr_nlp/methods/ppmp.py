@@ -215,4 +215,26 @@ def run_ppmp(scenario, case, model, tr, F) -> Solution:
         rho1_0 = np.asarray(case.initial_rho1_m, float)
     else:
         rho1_0 = step1_initial(solver, model, tr, F, scenario, case, keep_sign, stats)
-    return pass_solution(solver, model, tr, F, rho1_0, keep_sign, stats)
+    sol = pass_solution(solver, model, tr, F, rho1_0, keep_sign, stats)
+    return guard_checked(sol, model, tr, F, scenario.solver["guard_margin"]) if keep_sign else sol
+
+
+def guard_checked(sol: Solution, model, tr, F, margin: float) -> Solution:
+    """A guarded pass that does not keep ``|det(J2)| >= guard_margin`` says so: the status
+    becomes ``infeasible at pose k`` (the first pose below the margin), poses 0..k-1 kept."""
+    n = np.asarray(sol.rho1).reshape(-1, 3).shape[0]
+    if n == 0:
+        return sol
+    det = model.evaluate(tr.P[:n], tr.phi[:n], np.asarray(sol.rho1).reshape(-1, 3), F[:n])["det_J2"]
+    below = ~(np.abs(det) >= margin * (1 - 1e-9))
+    sol.stats["guard_min_abs_det_J2"] = float(np.min(np.abs(det)))
+    if not below.any():
+        return sol
+    k = int(np.argmax(below))
+    sol.status = f"infeasible at pose {k}"
+    sol.message = (f"the singularity guard's margin is not met: |det(J2)| = {abs(float(det[k])):.4g} < "
+                   f"solver.guard_margin = {margin:g} at pose {k}" + (f"; poses 0..{k - 1} kept" if k else
+                                                                      "; no pose kept"))
+    sol.rho1 = np.asarray(sol.rho1).reshape(-1, 3)[:k]
+    sol.columns = {c: np.asarray(v)[:k] for c, v in sol.columns.items()}
+    return sol
