@@ -245,6 +245,18 @@ def test_waypoint_csv_errors_name_the_line_and_never_quote_the_file(tmp_path, co
 
 # --- 22, 23: files and processes ------------------------------------------------------
 
+@pytest.mark.parametrize("umask,mode", [(0o022, 0o644), (0o027, 0o640), (0o002, 0o664)])
+def test_output_files_follow_the_umask(tmp_path, umask, mode):
+    """Issue 15 #22: not mkstemp's 0600."""
+    scenario = write_yaml(tmp_path / "s.yaml", spiral_dict(41, cases=EVALUATE))
+    out = tmp_path / "out"
+    env = dict(os.environ, MPLBACKEND="Agg")
+    p = subprocess.run([sys.executable, "-m", "prpr_nlp", "run", str(scenario), "--out", str(out), "--quiet"],
+                       env=env, cwd=ROOT, capture_output=True, text=True, preexec_fn=lambda: os.umask(umask))
+    assert p.returncode == 0, p.stderr
+    for f in (out / "summary.json", out / "summary.csv", out / "report.md", out / CASE_CSV):
+        assert stat.S_IMODE(f.stat().st_mode) == mode, f
+
 
 def test_a_name_with_a_newline_is_refused(tmp_path):
     """Issue 15 #23: report.md's title stays one line."""

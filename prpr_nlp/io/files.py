@@ -6,7 +6,8 @@ Files (``DIR`` is ``--out``):
 * ``DIR/summary.json``: ``{"scenario": ..., "cases": [...]}``.
 * ``DIR/summary.csv``: the cases as a table.
 
-All are written atomically (temporary file in the same folder, then rename).
+All are written atomically (temporary file in the same folder, then rename), with the
+mode a plain ``open`` would give (``0o666`` less the umask), not ``mkstemp``'s 0600.
 """
 
 from __future__ import annotations
@@ -41,10 +42,17 @@ def atomic_path(path, suffix: str = ".tmp"):
     os.close(fd)
     try:
         yield tmp
+        os.chmod(tmp, 0o666 & ~_umask())
         os.replace(tmp, path)
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)
+
+
+def _umask() -> int:
+    mask = os.umask(0o022)  # the only portable way to read it: set, then put back
+    os.umask(mask)
+    return mask
 
 
 def atomic_write_text(path: Path, text: str) -> None:
@@ -99,15 +107,23 @@ def write_case_csv(out_dir, result: CaseResult) -> None:
 
 
 def write_summary(out_dir, scenario, results) -> None:
+    """``summary.json`` (``scenario``, ``cases`` and ``inputs``: the content hash of each file
+    the scenario refers to) and ``summary.csv``."""
     out = Path(out_dir)
-    doc = {"scenario": scenario.to_dict(), "cases": [r.summary() for r in results]}
+    doc = {"scenario": scenario.to_dict(), "cases": [r.summary() for r in results],
+           "inputs": dict(getattr(scenario, "inputs", {}) or {})}
     atomic_write_text(out / "summary.csv", summary_csv_text(results))
     atomic_write_text(out / "summary.json", json.dumps(finite_or_none(doc), indent=2, allow_nan=False) + "\n")
 
 
 def read_steps_csv(path) -> dict[str, np.ndarray]:
     """Read a per-pose CSV back into arrays (empty cells become NaN)."""
-    with open(path, newline="") as fh:
+    with open(path, newline="", encoding="utf-8") as fh:
         rows = list(csv.reader(fh))
+    if not rows:
+        raise ValueError("empty file, not even a header")
     head, body = rows[0], rows[1:]
+    for j, r in enumerate(body, 2):
+        if len(r) != len(head):
+            raise ValueError(f"line {j} has {len(r)} columns, the header {len(head)}")
     return {h: np.array([float(r[i]) if r[i] != "" else np.nan for r in body]) for i, h in enumerate(head)}
