@@ -157,7 +157,29 @@ def _select(scenario: Scenario, methods) -> list:
     return chosen
 
 
-def run(scenario: Scenario, out=None, methods=None, jobs: int = 1, progress=None, resume: bool = False) -> RunResult:
+#: Poses a run takes without being asked (``max_poses``, ``--max-poses``): the seed scenario has 801.
+MAX_POSES = 20_000
+#: What an ``evaluate`` case needs per pose, measured (200,000 poses: 4.7 GB, 104 s); the
+#: optimising methods need more. Used for the estimate in the refusal.
+_BYTES_PER_POSE = 24_000
+_SECONDS_PER_POSE = 5.2e-4
+
+
+def check_size(scenario: Scenario, max_poses: int = MAX_POSES) -> None:
+    """Refuse, before anything runs, a trajectory of more than ``max_poses`` poses, with
+    an estimate of what one case of it would take."""
+    if isinstance(max_poses, bool) or not isinstance(max_poses, int) or max_poses < 2:
+        raise ScenarioError("max_poses", "must be an integer of at least 2", max_poses)
+    n = scenario.build_trajectory().n_poses
+    if n > max_poses:
+        gb, s = n * _BYTES_PER_POSE / 1e9, n * _SECONDS_PER_POSE
+        raise ScenarioError("trajectory", f"{n} poses exceed the limit of {max_poses} (one evaluate case alone "
+                                          f"needs about {gb:.1f} GB and {s:.0f} s, the optimising methods far "
+                                          f"more); raise the limit with --max-poses", n, show_value=False)
+
+
+def run(scenario: Scenario, out=None, methods=None, jobs: int = 1, progress=None, resume: bool = False, *,
+        force: bool = False, max_poses: int = MAX_POSES) -> RunResult:
     """Run the cases of a scenario; with ``out``, write the results folder as they finish.
 
     Parameters
@@ -166,15 +188,23 @@ def run(scenario: Scenario, out=None, methods=None, jobs: int = 1, progress=None
     out : str or Path, optional
         The results folder (``summary.json``, ``summary.csv``, ``cases/*.csv``,
         ``table1.md``, ``report.md``), written atomically after every case. None: in memory only.
+        The folder rule (docs/results.md): missing, empty, or holding the results of the same
+        resolved scenario (replaced); anything else is refused unless ``force``. One run at a
+        time holds a folder.
     methods : sequence of str, optional
-        Keep only the cases of these methods.
+        Keep only the cases of these methods (a resume keeps the other cases of the folder too).
     jobs : int
         Cases run in parallel, in separate processes; results equal a serial run's.
     progress : callable, optional
         Called with each finished :class:`CaseResult` and the count ``(done, total)``; on a
         resume, first with ``None`` and the count of the cases kept.
     resume : bool
-        Keep the cases already finished in ``out`` by a run of the same resolved scenario.
+        Keep the cases already finished in ``out`` by a run of the same resolved scenario
+        and input files, each verified against its CSV (the others run again).
+    force : bool
+        Clear ``out`` first, whatever it holds.
+    max_poses : int
+        The largest trajectory run (:data:`MAX_POSES`).
 
     Returns
     -------
@@ -190,47 +220,91 @@ def run(scenario: Scenario, out=None, methods=None, jobs: int = 1, progress=None
     cases = _select(scenario, methods)
     if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
         raise ScenarioError("jobs", "must be at least 1", jobs)
+    option = "resume" if resume else "out"
+    if resume and force:
+        raise ScenarioError("force", "does not go with resume (it would clear what the resume keeps)", True)
+    if out is not None and str(out) == "":
+        raise ScenarioError(option, "must name a folder", "")
+    check_size(scenario, max_poses)
     out = None if out is None else Path(out)
     if out is not None:
-        folder.check_writable(out, "resume" if resume else "out")
-    done = folder.resumable(out, scenario) if resume and out is not None else {}
+        folder.check_writable(out, option)
+        if resume and not (out / "summary.json").is_file():
+            raise ScenarioError("resume", "no readable summary.json in the results folder", str(out))
+    with interrupt.handling_signals():
+        lock = None if out is None else folder.FolderLock(out, option)
+        try:
+            if lock is not None:
+                lock.acquire()
+                try:
+                    doc = folder.prepare(out, scenario, resume=resume, force=force, option=option)
+                except BaseException:
+                    lock.release(remove_created=True)
+                    lock = None
+                    raise
+            return _run_locked(scenario, out, cases, jobs, progress, resume, doc if resume else {})
+        finally:
+            if lock is not None:
+                lock.release()
+
+
+def _run_locked(scenario, out, cases, jobs, progress, resume, doc) -> RunResult:
     tr = scenario.build_trajectory()
     F = scenario.build_wrench(tr)
-    results = [done.get(c.id) for c in cases]
-    todo = [j for j, r in enumerate(results) if r is None]
+    selected = {c.id for c in cases}
+    if resume and out is not None:
+        done = folder.resumable(out, scenario, doc, tr, F)
+        present = {e.get("case") for e in doc.get("cases", []) if isinstance(e, dict)}
+        listed = [c for c in scenario.cases if c.id in selected or c.id in present]  # other methods' cases stay
+    else:
+        done, listed = {}, list(cases)
+    results = [done.get(c.id) for c in listed]
+    todo = [j for j, (r, c) in enumerate(zip(results, listed)) if r is None and c.id in selected]
     resolved = scenario.to_dict()
-    if done and progress is not None:
-        progress(None, (len(cases) - len(todo), len(cases)))
 
     def now() -> RunResult:
         return RunResult(scenario=resolved, out=out,
-                         cases=[r if r is not None else CaseResult.interrupted(c) for r, c in zip(results, cases)])
+                         cases=[r if r is not None else CaseResult.interrupted(c) for r, c in zip(results, listed)])
+
+    if out is not None and resume:
+        with interrupt.shielded():  # the folder holds what its summary lists, and only that, from the start
+            folder.tidy(out, {r.steps_csv for r in done.values() if r.steps_csv})
+            write_summary(out, scenario, now().cases)
+    if done and progress is not None:
+        progress(None, (len(listed) - len(todo), len(listed)))
+    interrupt.check()
 
     def on_result(i, res):
         j = todo[i]
-        if out is not None:
-            write_case_csv(out, res)
-        results[j] = res
-        if out is not None:
-            write_summary(out, scenario, now().cases)  # after every case: even a killed run leaves a resumable summary
-        if progress is not None:
-            progress(res, (sum(r is not None for r in results), len(cases)))
-
-    with interrupt.handling_signals():
-        try:
-            run_cases(scenario, [cases[j] for j in todo], tr, F, jobs, on_result)
-        except BaseException:  # the interruption may surface as another type: see prpr_nlp.interrupt
-            if not interrupt.requested():
-                raise
-            partial = now()
-            partial.interrupted = True
+        with interrupt.shielded():  # a signal now waits until this case is on disk
             if out is not None:
-                write_summary(out, scenario, partial.cases)
+                write_case_csv(out, res)
+            results[j] = res
+            if out is not None:
+                write_summary(out, scenario, now().cases)  # after every case: a killed run leaves a resumable summary
+            if progress is not None:
+                progress(res, (sum(r is not None for r in results), len(listed)))
+        if any(results[t] is None for t in todo):
+            interrupt.check()
+
+    try:
+        run_cases(scenario, [listed[j] for j in todo], tr, F, jobs, on_result)
+    except BaseException:  # the interruption may surface as another type: see prpr_nlp.interrupt
+        if not interrupt.requested():
+            raise
+        if any(results[t] is None for t in todo):
+            with interrupt.shielded():
+                partial = now()
+                partial.interrupted = True
+                if out is not None:
+                    write_summary(out, scenario, partial.cases)
             raise RunInterrupted(partial) from None
+        # every case had finished when the signal came: the run ends as it would have
+    with interrupt.shielded():
         result = now()
         if out is not None:
             write_summary(out, scenario, result.cases)
-            if any(c.method != "evaluate" for c in cases):
+            if any(c.method != "evaluate" for c in listed):
                 write_table1(out)
             write_report(out)
     return result
@@ -252,4 +326,4 @@ def load_results(out_dir) -> RunResult:
     return folder.load_results(out_dir)
 
 
-__all__ = ["RunInterrupted", "configs_dir", "load_results", "load_scenario", "run", "solve"]
+__all__ = ["MAX_POSES", "RunInterrupted", "check_size", "configs_dir", "load_results", "load_scenario", "run", "solve"]

@@ -11,13 +11,16 @@ from __future__ import annotations
 import argparse
 import os
 from pathlib import Path
+import shutil
 import sys
 
 from . import __version__
 
 FORMATS = ("png", "pdf")  # as prpr_nlp.reporting.plots.FORMATS; not imported, so that run loads no matplotlib
 #: Python API parameter -> command-line option, for the one-line errors.
-_OPTION = {"out": "--out", "resume": "--resume", "methods": "--methods", "jobs": "--jobs"}
+_OPTION = {"out": "--out", "resume": "--resume", "methods": "--methods", "jobs": "--jobs", "force": "--force",
+           "max_poses": "--max-poses"}
+DEFAULT_OUT = "results"
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -31,7 +34,13 @@ def _parser() -> argparse.ArgumentParser:
                        description="Run the cases of a scenario file; write summary.json, summary.csv, "
                                    "cases/<case>.csv, table1.md and report.md under --out.")
     r.add_argument("scenario", help="scenario YAML file (see 'python -m prpr_nlp configs')")
-    r.add_argument("--out", default="results", help="results folder (default: %(default)s)")
+    r.add_argument("--out", default=None,
+                   help=f"results folder (default: {DEFAULT_OUT}); it must be missing, empty or hold the results of "
+                        "the same scenario (docs/results.md)")
+    r.add_argument("--force", action="store_true",
+                   help="clear the --out folder first, whatever it holds")
+    r.add_argument("--max-poses", type=int, default=None, metavar="N",
+                   help="the largest trajectory run (default: 20000); a larger one is refused before it runs")
     r.add_argument("--methods", default=None,
                    help=f"comma-separated methods to run, of {', '.join(METHODS)} (default: every case)")
     r.add_argument("--quiet", action="store_true", help="no progress on stderr")
@@ -81,14 +90,24 @@ def _progress_line(quiet: bool):
 
 def cmd_run(args) -> int:
     from . import api
+    from .exceptions import ScenarioError
 
+    if args.resume is not None and args.out is not None and Path(args.out) != Path(args.resume):
+        raise ScenarioError("--out", "does not go with --resume, which finishes the run in its own folder",
+                            args.out)
+    if args.resume is not None and args.force:
+        raise ScenarioError("--force", "does not go with --resume (it would clear what the resume keeps)", True)
+    for option, value in (("--out", args.out), ("--resume", args.resume)):
+        if value is not None and value.strip() == "":
+            raise ScenarioError(option, "must name a folder", value)
     scenario = api.load_scenario(args.scenario)
     methods = None if args.methods is None else [m.strip() for m in args.methods.split(",") if m.strip()]
-    out = Path(args.resume if args.resume is not None else args.out)
+    out = Path(args.resume if args.resume is not None else args.out if args.out is not None else DEFAULT_OUT)
     try:
         jobs = (os.cpu_count() or 1) if args.jobs is None else args.jobs
         result = api.run(scenario, out=out, methods=methods, jobs=jobs,
-                         progress=_progress_line(args.quiet), resume=args.resume is not None)
+                         progress=_progress_line(args.quiet), resume=args.resume is not None, force=args.force,
+                         max_poses=api.MAX_POSES if args.max_poses is None else args.max_poses)
     except api.RunInterrupted as stop:
         finished = sum(c.status != "interrupted" for c in stop.result.cases)
         _say(args.quiet, f"interrupted: {finished} of {len(stop.result.cases)} cases written to {out}/summary.json; "
@@ -104,6 +123,7 @@ def _plot(out, fmt, cases, poses, quiet) -> None:
     import matplotlib
 
     matplotlib.use("Agg")  # the command line draws to files only
+    from . import interrupt
     from .exceptions import ResultsError
     from .reporting.plots import plot_results
     from .reporting.report import write_report
@@ -112,7 +132,16 @@ def _plot(out, fmt, cases, poses, quiet) -> None:
         files = plot_results(out, fmt=fmt, cases=cases, landscape_poses=poses)
     except OSError as exc:
         raise ResultsError("figures", f"cannot write ({exc.strerror or exc})", str(exc.filename or out)) from None
-    write_report(out)
+    except BaseException:
+        if interrupt.requested():  # no half set of figures: the report lists none
+            with interrupt.shielded():
+                shutil.rmtree(Path(out) / "figures", ignore_errors=True)
+                write_report(out)
+            raise KeyboardInterrupt(f"interrupted while drawing the figures: none kept; {out}/summary.json is "
+                                    f"complete (draw them with: python -m prpr_nlp plot {out})") from None
+        raise
+    with interrupt.shielded():
+        write_report(out)
     _say(quiet, f"wrote {len(files)} figures to {out}/figures")
 
 
@@ -145,10 +174,21 @@ def cmd_configs(args) -> int:
 
 def main(argv=None) -> int:
     args = _parser().parse_args(argv)
+    from . import interrupt
     from .exceptions import PrprError, ScenarioError
 
     try:
-        return {"run": cmd_run, "plot": cmd_plot, "configs": cmd_configs}[args.command](args)
+        with interrupt.handling_signals():  # one handler for the whole command: a signal anywhere is exit 130
+            try:
+                return {"run": cmd_run, "plot": cmd_plot, "configs": cmd_configs}[args.command](args)
+            except KeyboardInterrupt as stop:
+                if not interrupt.requested():
+                    raise
+                print(str(stop) or "interrupted", file=sys.stderr)
+                return 130
+    except KeyboardInterrupt:  # only a signal that came while the handlers were being put back
+        print("interrupted", file=sys.stderr)
+        return 130
     except ScenarioError as exc:
         path = _OPTION.get(exc.path, exc.path)
         print(f"error: {path}{str(exc)[len(exc.path):]}", file=sys.stderr)

@@ -6,7 +6,12 @@ returns as if the problem had failed; inside a function call it raises a
 RuntimeError of its own. So a run does not tell an interruption by the
 exception's type: the signal handler sets a flag, and every method calls
 :func:`check` after each solve, which raises :class:`KeyboardInterrupt` when the
-flag is set.
+flag is set (the runner checks again after every case).
+
+Writing what finished must not be cut short: inside :func:`shielded` a signal only
+sets the flag, and the next :func:`check` outside the shield raises. A second signal
+never raises (the first one already asked to stop), so the code that records an
+interruption is not itself interrupted.
 """
 
 from __future__ import annotations
@@ -16,6 +21,8 @@ import signal
 import threading
 
 _requested = threading.Event()
+_shield = 0  # depth of shielded() sections in the main thread
+_depth = 0  # depth of handling_signals() sections
 
 
 def requested() -> bool:
@@ -32,20 +39,47 @@ def check() -> None:
 def _on_signal(signum, frame):
     first = not _requested.is_set()
     _requested.set()
-    if first:  # a second Ctrl-C while the run writes what finished changes nothing
+    if first and not _shield:  # a second signal, or one while results are written, only sets the flag
         raise KeyboardInterrupt
 
 
 @contextmanager
-def handling_signals():
-    """SIGINT and SIGTERM stop the run (main thread only; elsewhere signals are left alone)."""
-    _requested.clear()
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    previous = {sig: signal.signal(sig, _on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
+def shielded():
+    """A section that a signal does not cut (writing a case's files): the signal is
+    recorded and raised by the next :func:`check` after the section."""
+    global _shield
+    _shield += 1
     try:
         yield
     finally:
+        _shield -= 1
+
+
+@contextmanager
+def handling_signals():
+    """SIGINT and SIGTERM stop the run (main thread only; elsewhere signals are left alone).
+
+    Nested sections share the outer one's handlers and flag: the command line holds one
+    for its whole command, so a signal after the run (while it reports, or draws the
+    figures) is handled the same way.
+    """
+    global _depth
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    if _depth:
+        _depth += 1
+        try:
+            yield
+        finally:
+            _depth -= 1
+        return
+    _requested.clear()
+    previous = {sig: signal.signal(sig, _on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
+    _depth = 1
+    try:
+        yield
+    finally:
+        _depth = 0
         for sig, handler in previous.items():
             signal.signal(sig, handler)

@@ -80,10 +80,132 @@ def _signal_after(args, delay, sig=signal.SIGINT, cwd=ROOT):
     return proc.returncode, err
 
 
+@pytest.mark.parametrize("where", ["global-stage2", "ppmp-ipopt"])
+def test_interrupt_inside_ipopt_stops_the_run(tmp_path, where):
+    """Issue 15 #1: CasADi turns a Ctrl-C inside IPOPT into a verdict; the run must stop anyway."""
+    d = spiral_dict(101)
+    if where == "global-stage2":
+        d["cases"] = [{"method": "global", "fixed": ["11"]}, {"method": "ppmp", "fixed": "all-combinations"}]
+        delay = 9.0
+    else:
+        d["solver"]["step2"] = "ipopt"
+        d["cases"] = [{"method": "ppmp", "fixed": "all-combinations"}]
+        delay = 5.0
+    out = tmp_path / "out"
+    code, err = _signal_after(["run", write_yaml(tmp_path / "s.yaml", d), "--out", out, "--jobs", "1"], delay)
+    assert code == 130, err
+    assert "Traceback" not in err and "interrupted:" in err
+    doc = assert_folder_matches_summary(out)
+    statuses = [c["status"] for c in doc["cases"]]
+    assert "interrupted" in statuses
+    assert not any("NonIpopt" in s or "Exception" in s for s in statuses), statuses
+    assert all(s in ("ok", "interrupted") or s.startswith("budget") for s in statuses), statuses
+
+
 def _api_scenario(n_cases=3):
     d = spiral_dict(41)
     d["cases"] = [dict(GIVEN, id=f"c{j}") for j in range(n_cases)]
     return prpr_nlp.load_scenario(d)
+
+
+def test_sigterm_after_every_case_finished_ends_normally(tmp_path):
+    """Issue 15 #23: a SIGTERM once every case is done must not turn a finished run into an interrupted one."""
+    sc = _api_scenario(2)
+    out = tmp_path / "out"
+
+    def progress(res, count):
+        if res is not None and count[0] == count[1]:
+            os.kill(os.getpid(), signal.SIGTERM)
+
+    result = prpr_nlp.run(sc, out=out, progress=progress)
+    assert not result.interrupted and all(c.ok for c in result.cases)
+    assert (out / "report.md").is_file() and (out / "table1.md").is_file()
+    assert_folder_matches_summary(out)
+
+
+def test_second_signal_while_the_interruption_is_written(tmp_path, monkeypatch):
+    """Issue 15 #11: a second Ctrl-C while the run records the first one changes nothing."""
+    sc = _api_scenario(3)
+    out = tmp_path / "out"
+    real = api.write_summary
+    calls = []
+
+    def write_summary(*a, **kw):
+        calls.append(1)
+        if len(calls) >= 2:  # the first case written; now every write is hit by another signal
+            os.kill(os.getpid(), signal.SIGINT)
+        return real(*a, **kw)
+
+    monkeypatch.setattr(api, "write_summary", write_summary)
+    with pytest.raises(api.RunInterrupted) as stop:
+        prpr_nlp.run(sc, out=out)
+    statuses = [c.status for c in stop.value.result.cases]
+    assert statuses[0] == "ok" and "interrupted" in statuses
+    assert_folder_matches_summary(out)
+
+
+def test_second_signal_while_the_command_line_reports_the_first(tmp_path, monkeypatch, capsys):
+    """Issue 15 #11: a second Ctrl-C while the interruption is reported: still exit 130, no traceback."""
+    scenario = write_yaml(tmp_path / "s.yaml", spiral_dict(41, cases=[dict(GIVEN, id=f"c{j}") for j in range(3)]))
+    real_say = cli._say
+
+    def progress_line(quiet):
+        def report(res, count):
+            if res is not None and count[0] == 1:
+                os.kill(os.getpid(), signal.SIGINT)
+        return report
+
+    def say(quiet, text):
+        if text.startswith("interrupted:"):
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(0.5)
+        real_say(quiet, text)
+
+    monkeypatch.setattr(cli, "_progress_line", progress_line)
+    monkeypatch.setattr(cli, "_say", say)
+    assert cli.main(["run", str(scenario), "--out", str(tmp_path / "out"), "--jobs", "1"]) == 130
+    err = capsys.readouterr().err
+    assert "interrupted: 1 of 3 cases" in err and "Traceback" not in err
+    assert_folder_matches_summary(tmp_path / "out")
+
+
+def test_interrupt_while_drawing_the_figures(tmp_path, monkeypatch, capsys):
+    """Issue 15 #11: Ctrl-C during --plots: exit 130, no traceback, no half set of figures, report.md kept."""
+    _, out = _evaluate_run(tmp_path)
+    import prpr_nlp.reporting.plots as plots
+
+    real = plots.plot_results
+
+    def plot_results(out_dir, **kw):
+        fig = Path(out_dir) / "figures"
+        fig.mkdir(exist_ok=True)
+        (fig / "workspace.png").write_bytes(b"half")
+        os.kill(os.getpid(), signal.SIGINT)
+        time.sleep(1)
+        return real(out_dir, **kw)
+
+    monkeypatch.setattr(plots, "plot_results", plot_results)
+    assert cli.main(["plot", str(out)]) == 130
+    err = capsys.readouterr().err
+    assert "interrupted while drawing the figures" in err and "Traceback" not in err
+    assert not (out / "figures").exists()
+    assert "figures/" not in (out / "report.md").read_text()
+    assert_folder_matches_summary(out)
+
+
+def test_interrupt_before_the_run_starts_is_130(tmp_path, monkeypatch, capsys):
+    """A signal while the scenario is still being read: exit 130, one line, nothing written."""
+    scenario = write_yaml(tmp_path / "s.yaml", spiral_dict(41, cases=EVALUATE))
+
+    def load_scenario(*a, **kw):
+        os.kill(os.getpid(), signal.SIGINT)
+        time.sleep(1)
+        raise AssertionError("not reached")
+
+    monkeypatch.setattr(api, "load_scenario", load_scenario)
+    assert cli.main(["run", str(scenario), "--out", str(tmp_path / "out")]) == 130
+    assert "Traceback" not in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()
 
 
 # --- 2, 3, 5, 9: what a resume keeps --------------------------------------------------
@@ -97,7 +219,183 @@ def _csv_run(tmp_path, rows):
     return scenario, csv
 
 
+def test_resume_refuses_a_changed_waypoint_file(tmp_path):
+    """Issue 15 #2: the resolved scenario's input files are hashed; a changed CSV is refused."""
+    scenario, csv = _csv_run(tmp_path, 41)
+    out = tmp_path / "out"
+    assert run_cli("run", scenario, "--out", out, "--quiet").returncode == 0
+    assert _summary(out)["inputs"]["trajectory.path"].startswith("sha256:")
+    assert run_cli("run", scenario, "--resume", out, "--quiet").returncode == 0  # unchanged: kept
+    _csv_run(tmp_path, 61)
+    line = _one_line(run_cli("run", scenario, "--resume", out))
+    assert "trajectory.path changed" in line
+    assert len(read_steps_csv(out / CASE_CSV)["k"]) == 41
+
+
+def test_resume_with_methods_keeps_the_other_methods_cases(tmp_path):
+    """Issue 15 #3: --resume DIR --methods evaluate must not drop the finished ppmp cases."""
+    d = spiral_dict(41, cases=EVALUATE + [dict(GIVEN, id="given")])
+    scenario = write_yaml(tmp_path / "s.yaml", d)
+    out = tmp_path / "out"
+    assert run_cli("run", scenario, "--out", out, "--quiet").returncode == 0
+    before = {c["case"]: c for c in _summary(out)["cases"]}
+    p = run_cli("run", scenario, "--resume", out, "--methods", "evaluate")
+    assert p.returncode == 0, p.stderr
+    after = {c["case"]: c for c in assert_folder_matches_summary(out)["cases"]}
+    assert list(after) == list(before)
+    assert after["given"] == before["given"]
+
+
+@pytest.mark.parametrize("mutation", ["header-only", "truncated", "edited", "deleted", "empty", "ragged"])
+def test_resume_reverifies_kept_cases_against_their_csv(tmp_path, mutation):
+    """Issue 15 #5 and #9: a kept case's CSV must bear out its summary entry, else the case runs again."""
+    scenario, out = _evaluate_run(tmp_path)
+    f = out / CASE_CSV
+    lines = f.read_text().splitlines(keepends=True)
+    if mutation == "header-only":
+        f.write_text(lines[0])
+    elif mutation == "truncated":
+        f.write_text("".join(lines[:20]) + lines[20][:10])
+    elif mutation == "edited":
+        cells = lines[5].split(",")
+        cells[16] = repr(float(cells[16]) + 1.0)  # a force
+        lines[5] = ",".join(cells)
+        f.write_text("".join(lines))
+    elif mutation == "deleted":
+        f.unlink()
+    elif mutation == "empty":
+        f.write_text("")
+    else:
+        f.write_text("".join(lines[:3]) + "1,2\n" + "".join(lines[4:]))
+    p = run_cli("run", scenario, "--resume", out)
+    assert p.returncode == 0 and "Traceback" not in p.stderr, p.stderr
+    assert "already done" not in p.stderr  # rerun, not kept
+    doc = assert_folder_matches_summary(out)
+    assert doc["cases"][0]["status"] == "ok" and len(read_steps_csv(f)["k"]) == 41
+
+
+@pytest.mark.parametrize("mutation,code", [("list", 2), ("no-energy", 0), ("truncated-json", 2),
+                                           ("string-force", 0), ("entry-not-a-dict", 0)])
+def test_resume_on_a_corrupted_summary(tmp_path, mutation, code):
+    """Issue 15 #9: a corrupted summary.json is one line and exit 2, or its bad entries run again."""
+    scenario, out = _evaluate_run(tmp_path)
+    f = out / "summary.json"
+    doc = json.loads(f.read_text())
+    if mutation == "list":
+        f.write_text("[]")
+    elif mutation == "no-energy":
+        del doc["cases"][0]["energy_J"]
+        f.write_text(json.dumps(doc))
+    elif mutation == "truncated-json":
+        f.write_text(f.read_text()[:100])
+    elif mutation == "string-force":
+        doc["cases"][0]["max_force_N"] = "387"
+        f.write_text(json.dumps(doc))
+    else:
+        doc["cases"][0] = 7
+        f.write_text(json.dumps(doc))
+    p = run_cli("run", scenario, "--resume", out)
+    if code == 2:
+        _one_line(p)
+    else:
+        assert p.returncode == 0 and "already done" not in p.stderr, p.stderr
+        assert_folder_matches_summary(out)
+
+
 # --- 4, 10, 21: the output folder -----------------------------------------------------
+
+def test_a_folder_of_another_scenario_is_refused_unless_force(tmp_path):
+    """Issue 15 #4: a second scenario into the same folder must not mix with the first's results."""
+    d = spiral_dict(41, cases=[dict(GIVEN, id="given")])
+    first = write_yaml(tmp_path / "first.yaml", d)
+    out = tmp_path / "out"
+    assert run_cli("run", first, "--out", out, "--quiet").returncode == 0
+    assert (out / "table1.md").is_file()
+    second = write_yaml(tmp_path / "second.yaml", spiral_dict(41, cases=EVALUATE))
+    line = _one_line(run_cli("run", second, "--out", out))
+    assert "holds the results of another run" in line and "--force" in line
+    assert (out / "cases" / "given.csv").is_file()  # untouched
+    p = run_cli("run", second, "--out", out, "--force", "--quiet")
+    assert p.returncode == 0, p.stderr
+    assert not (out / "cases" / "given.csv").exists() and not (out / "table1.md").exists()
+    assert "table1.md" not in (out / "report.md").read_text()
+    assert_folder_matches_summary(out)
+
+
+def test_rerun_of_the_same_scenario_leaves_no_stale_file(tmp_path):
+    scenario, out = _evaluate_run(tmp_path)
+    (out / "figures").mkdir()
+    (out / "figures" / "old.png").write_bytes(b"x")
+    (out / "cases" / "gone.csv").write_text("k\n")
+    p = run_cli("run", scenario, "--out", out, "--quiet")
+    assert p.returncode == 0, p.stderr
+    assert not (out / "figures").exists() and not (out / "cases" / "gone.csv").exists()
+    assert_folder_matches_summary(out)
+
+
+def test_a_folder_with_other_files_is_refused(tmp_path):
+    out = tmp_path / "mine"
+    out.mkdir()
+    (out / "notes.txt").write_text("my notes\n")
+    scenario = write_yaml(tmp_path / "s.yaml", spiral_dict(41, cases=EVALUATE))
+    line = _one_line(run_cli("run", scenario, "--out", out))
+    assert "not results" in line
+    assert [p.name for p in out.iterdir()] == ["notes.txt"]
+
+
+def test_a_folder_in_use_is_refused(tmp_path):
+    """Issue 15 #4: two runs at once into one folder: the second refuses, one line, exit 2."""
+    from prpr_nlp.io.folder import LOCK_NAME, FolderLock
+
+    scenario = write_yaml(tmp_path / "s.yaml", spiral_dict(41, cases=EVALUATE))
+    out = tmp_path / "out"
+    lock = FolderLock(out, "out").acquire()
+    try:
+        line = _one_line(run_cli("run", scenario, "--out", out))
+        assert "in use by another run" in line
+        assert [p.name for p in out.iterdir()] == [LOCK_NAME]
+    finally:
+        lock.release()
+    assert run_cli("run", scenario, "--out", out, "--quiet").returncode == 0
+    assert not (out / LOCK_NAME).exists()
+
+
+@pytest.mark.parametrize("problem", ["cases-a-file", "summary-a-folder", "proc", "read-only-cases"])
+def test_folder_problems_are_found_before_any_solve(tmp_path, problem):
+    """Issue 15 #10."""
+    scenario = write_yaml(tmp_path / "s.yaml", spiral_dict(41, cases=EVALUATE))
+    out = tmp_path / "out"
+    if problem == "cases-a-file":
+        out.mkdir()
+        (out / "cases").write_text("x")
+    elif problem == "summary-a-folder":
+        (out / "summary.json").mkdir(parents=True)
+    elif problem == "proc":
+        out = Path("/proc/xyz")
+    else:
+        if os.geteuid() == 0:
+            pytest.skip("root writes into a read-only folder")
+        _, out = _evaluate_run(tmp_path)
+        (out / "cases").chmod(0o500)
+    t0 = time.monotonic()
+    line = _one_line(run_cli("run", scenario, "--out", out))
+    assert "--out:" in line and time.monotonic() - t0 < 30
+    if problem == "proc":
+        assert not out.exists()
+
+
+@pytest.mark.parametrize("args,phrase", [
+    (["--out", ""], "--out: must name a folder"),
+    (["--resume", "{out}", "--out", "{other}"], "--out: does not go with --resume"),
+    (["--resume", "{out}", "--force"], "--force: does not go with --resume"),
+])
+def test_out_options_that_cannot_be_honoured(tmp_path, args, phrase):
+    """Issue 15 #21."""
+    scenario, out = _evaluate_run(tmp_path)
+    args = [a.format(out=out, other=tmp_path / "other") for a in args]
+    line = _one_line(run_cli("run", scenario, *args, cwd=tmp_path))
+    assert phrase in line
+    assert not (tmp_path / "other").exists() and not (tmp_path / "cases").exists()
 
 
 # --- 6, 7, 20: honest statuses ---------------------------------------------------------
@@ -169,6 +467,16 @@ def test_non_utf8_scenario_is_one_line(tmp_path):
     assert "not UTF-8" in line and "0xe9" in line and "line 1" in line
 
 
+def test_plot_of_a_summary_with_a_string_force(tmp_path):
+    """Issue 15 #12."""
+    _, out = _evaluate_run(tmp_path)
+    doc = _summary(out)
+    doc["cases"][0]["max_force_N"] = "387.2"
+    (out / "summary.json").write_text(json.dumps(doc))
+    line = _one_line(run_cli("plot", out))
+    assert "max_force_N that is not a number" in line
+
+
 @pytest.mark.parametrize("kind", ["dev-zero", "fifo", "folder", "too-big"])
 def test_scenario_that_is_not_a_small_regular_file(tmp_path, kind):
     """Issue 15 #13 and #16: /dev/zero, a FIFO, a folder, a huge file: one line, before reading it all."""
@@ -204,6 +512,19 @@ def test_long_values_are_cut_in_messages(tmp_path):
     d["trajectory"]["speed_m_s"] = "x" * 100_000
     line = _one_line(run_cli("run", write_yaml(tmp_path / "s.yaml", d), "--out", tmp_path / "out"))
     assert len(line) < 300
+
+
+def test_size_guard_refuses_a_huge_trajectory_with_an_estimate(tmp_path):
+    """Issue 15 #15: estimated before running, refused unless the limit is raised."""
+    d = spiral_dict(30_000, cases=EVALUATE)
+    f = write_yaml(tmp_path / "s.yaml", d)
+    line = _one_line(run_cli("run", f, "--out", tmp_path / "out"))
+    assert "30000 poses exceed the limit of 20000" in line and "GB" in line and "--max-poses" in line
+    assert not (tmp_path / "out").exists()
+    sc = prpr_nlp.load_scenario(f)
+    api.check_size(sc, max_poses=30_000)  # raised: accepted
+    with pytest.raises(prpr_nlp.exceptions.ScenarioError):
+        prpr_nlp.run(sc, methods="evaluate", max_poses=1000)
 
 
 def test_yaml_12_floats_are_numbers(tmp_path):
@@ -266,6 +587,13 @@ def test_a_name_with_a_newline_is_refused(tmp_path):
     assert line.startswith("error: name: must be one line")
 
 
+def test_plot_cases_empty_is_refused(tmp_path):
+    """Issue 15 #23."""
+    _, out = _evaluate_run(tmp_path)
+    assert "error: --cases: names no case" in _one_line(run_cli("plot", out, "--cases", ""))
+    assert not (out / "figures").exists()
+
+
 def _children(pid):
     kids = []
     for d in Path("/proc").iterdir():
@@ -300,7 +628,4 @@ def test_workers_exit_when_the_parent_is_killed(tmp_path):
               for w in workers):
         assert time.monotonic() < deadline, "workers outlived their parent"
         time.sleep(0.2)
-
-
-# --- the results contract is stated once, in docs/results.md ---------------------------
 
