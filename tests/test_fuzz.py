@@ -10,14 +10,18 @@ NaN/Infinity in ``summary.json`` on status 0.
 
 import copy
 import json
+import os
 import random
 import signal
+import subprocess
+import sys
+import time
 import warnings
 
 import pytest
 import yaml
 
-from conftest import run_cli, spiral_dict, write_yaml
+from conftest import ROOT, run_cli, spiral_dict, write_yaml
 from prpr_nlp.exceptions import ScenarioError
 from prpr_nlp.io.scenario import from_dict, load
 
@@ -355,3 +359,244 @@ def test_regression_overflowing_trajectory_is_one_line_on_the_command_line(tmp_p
     assert (p.returncode, p.stderr) == (
         2, "error: trajectory: must have at least 2 distinct, finite, successive poses, got 'spiral'\n")
     assert not (tmp_path / "out").exists()
+
+
+# --- issue 15: hostile use, seeded -----------------------------------------------------
+# Each class asserts no traceback, the documented exit status (docs/results.md) and that
+# every summary entry matches its CSV (tests/test_hostile.py: assert_folder_matches_summary).
+
+from test_hostile import EVALUATE, GIVEN, assert_folder_matches_summary  # noqa: E402
+
+
+def _interrupt_scenario(tmp_path, step2="newton"):
+    d = spiral_dict(61)
+    d["solver"]["step2"] = step2
+    d["cases"] = (EVALUATE + [dict(GIVEN, id=f"given{j}", initial_rho1_m=[0.054 + 0.01 * j, 0.202, 0.29])
+                              for j in range(3)] + [{"method": "global", "fixed": ["11", "21"]}])
+    return write_yaml(tmp_path / f"interrupt_{step2}.yaml", d)
+
+
+class TestInterruptsAtRandomTimes:
+    """SIGINT or SIGTERM at a seeded random time: in the DP, inside IPOPT, in a PPMP pass,
+    while a case is written, or after the last case. Exit 0 (everything had finished) or 130."""
+
+    @pytest.mark.parametrize("trial", range(4))
+    def test_signal_at_a_random_time(self, tmp_path, trial):
+        rng = random.Random(SEED * 100 + trial)
+        step2 = rng.choice(["newton", "ipopt"])
+        sig = rng.choice([signal.SIGINT, signal.SIGTERM])
+        jobs = rng.choice(["1", "2"])
+        delay = rng.uniform(0.5, 12.0)
+        scenario, out = _interrupt_scenario(tmp_path, step2), tmp_path / "out"
+        proc = subprocess.Popen([sys.executable, "-m", "prpr_nlp", "run", str(scenario), "--out", str(out),
+                                 "--jobs", jobs], stderr=subprocess.PIPE, text=True, cwd=ROOT,
+                                env=dict(os.environ, MPLBACKEND="Agg"))
+        time.sleep(delay)
+        proc.send_signal(sig)
+        _, err = proc.communicate(timeout=300)
+        label = f"trial {trial}: {sig!r} at {delay:.1f} s, step2 {step2}, --jobs {jobs}"
+        assert proc.returncode in (0, 130), f"{label}: {proc.returncode}\n{err}"
+        assert "Traceback" not in err, f"{label}:\n{err}"
+        if (out / "summary.json").exists():
+            doc = assert_folder_matches_summary(out)
+            statuses = [c["status"] for c in doc["cases"]]
+            assert not any("NonIpopt" in s for s in statuses), label
+            assert ("interrupted" in statuses) == (proc.returncode == 130), (label, statuses)
+            if proc.returncode == 130:  # and the run resumes to the end
+                p = run_cli("run", scenario, "--resume", out, "--quiet", "--jobs", "1")
+                assert p.returncode == 0, p.stderr
+                assert "interrupted" not in [c["status"] for c in assert_folder_matches_summary(out)["cases"]]
+        else:
+            assert proc.returncode == 130, label
+
+
+def _mutations_of_a_folder():
+    """(label, function of (out, csv_input)) that damage a results folder."""
+    def csv_lines(out, f):
+        return (out / "cases" / f).read_text().splitlines(keepends=True)
+
+    def truncate(out, rng):
+        f = rng.choice(sorted(p.name for p in (out / "cases").iterdir()))
+        lines = csv_lines(out, f)
+        (out / "cases" / f).write_text("".join(lines[: rng.randrange(1, len(lines))]))
+
+    def edit_cell(out, rng):
+        f = rng.choice(sorted(p.name for p in (out / "cases").iterdir()))
+        lines = csv_lines(out, f)
+        i = rng.randrange(1, len(lines))
+        cells = lines[i].rstrip("\n").split(",")
+        j = rng.randrange(1, len(cells))
+        cells[j] = rng.choice(["", "nan", "x", "1e300", repr(float(cells[j] or 0) * 1.001 + 1e-6)])
+        lines[i] = ",".join(cells) + "\n"
+        (out / "cases" / f).write_text("".join(lines))
+
+    def edit_summary(out, rng):
+        doc = json.loads((out / "summary.json").read_text())
+        c = rng.choice(doc["cases"])
+        key = rng.choice(["max_force_N", "energy_J", "status", "steps_csv", "case", "singularity_crossings",
+                          "wall_s", "fixed"])
+        action = rng.choice(["delete", "string", "null", "number", "list"])
+        if action == "delete":
+            c.pop(key, None)
+        else:
+            c[key] = {"string": "abc", "null": None, "number": 1.5, "list": [1]}[action]
+        (out / "summary.json").write_text(json.dumps(doc))
+
+    def truncate_summary(out, rng):
+        text = (out / "summary.json").read_text()
+        (out / "summary.json").write_text(text[: rng.randrange(0, len(text))])
+
+    def replace_summary(out, rng):
+        (out / "summary.json").write_text(rng.choice(["[]", "{}", "null", '{"cases": 1, "scenario": 2}', "\xe9"]))
+
+    def delete_csv(out, rng):
+        f = rng.choice(sorted(p.name for p in (out / "cases").iterdir()))
+        (out / "cases" / f).unlink()
+
+    def change_input(out, rng):
+        csv = out.parent / "w.csv"
+        rows = csv.read_text().splitlines()
+        i = rng.randrange(2, len(rows))
+        x, y = rows[i].split(",")
+        rows[i] = f"{x},{float(y) + 1e-4}"
+        csv.write_text("\n".join(rows) + "\n")
+
+    def stray_case(out, rng):  # cases/ is the run's own: a resume removes what its summary does not list
+        (out / "cases" / "stray.csv").write_text("k\n")
+
+    def stray_file(out, rng):  # anything else is the user's: refused
+        (out / "notes.txt").write_text("mine\n")
+
+    return [truncate, edit_cell, edit_summary, truncate_summary, replace_summary, delete_csv, change_input,
+            stray_case, stray_file]
+
+
+class TestResumesOnMutatedFolders:
+    """A finished folder, damaged at random, then --resume: exit 0 with every entry matching
+    its CSV (the damaged cases run again), or one line and exit 2 (nothing changed)."""
+
+    @pytest.fixture(scope="class")
+    @classmethod
+    def base(cls, tmp_path_factory):
+        tmp = tmp_path_factory.mktemp("resume_base")
+        (tmp / "w.csv").write_text("x_m,y_m\n" + "".join(f"{-0.02 + 0.001 * i!r},{0.0005 * i!r}\n"
+                                                         for i in range(41)))
+        d = spiral_dict(cases=EVALUATE + [dict(GIVEN, id="given")])
+        d["trajectory"] = {"kind": "csv", "path": "w.csv", "speed_m_s": 0.005, "phi_deg": 30}
+        scenario = write_yaml(tmp / "s.yaml", d)
+        out = tmp / "out"
+        p = run_cli("run", scenario, "--out", out, "--quiet")
+        assert p.returncode == 0, p.stderr
+        return tmp
+
+    @pytest.mark.parametrize("trial", range(12))
+    def test_resume_after_a_random_mutation(self, base, tmp_path, trial):
+        import shutil
+
+        rng = random.Random(SEED * 1000 + trial)
+        work = tmp_path / "w"
+        shutil.copytree(base, work)
+        out = work / "out"
+        mutations = _mutations_of_a_folder()
+        mutate = mutations[trial] if trial < len(mutations) else rng.choice(mutations)
+        mutate(out, rng)
+        before = (out / "summary.json").read_bytes()
+        p = run_cli("run", work / "s.yaml", "--resume", out, "--jobs", "1")
+        label = f"trial {trial}: {mutate.__name__}"
+        assert "Traceback" not in p.stderr, f"{label}:\n{p.stderr}"
+        assert p.returncode in (0, 2), f"{label}: {p.returncode}\n{p.stderr}"
+        if p.returncode == 2:
+            lines = p.stderr.strip().splitlines()
+            assert len(lines) == 1 and lines[0].startswith("error: --resume: "), f"{label}: {p.stderr!r}"
+            assert (out / "summary.json").read_bytes() == before, label
+        else:
+            assert mutate.__name__ not in ("change_input", "replace_summary", "stray_file"), label
+            doc = assert_folder_matches_summary(out)
+            assert [c["status"] for c in doc["cases"]] == ["ok", "ok"], label
+
+
+class TestConcurrentRunsIntoOneFolder:
+    """Runs started together into one folder: each exits 0 or refuses (one line, exit 2,
+    'in use'), and the folder left behind is one run's, whole."""
+
+    @pytest.mark.parametrize("trial", range(2))
+    def test_runs_at_once(self, tmp_path, trial):
+        rng = random.Random(SEED * 10_000 + trial)
+        d = spiral_dict(41, cases=EVALUATE + [dict(GIVEN, id=f"g{j}") for j in range(3)])
+        scenario = write_yaml(tmp_path / "s.yaml", d)
+        out = tmp_path / "out"
+        env = dict(os.environ, MPLBACKEND="Agg")
+        procs = []
+        for _ in range(3):
+            procs.append(subprocess.Popen([sys.executable, "-m", "prpr_nlp", "run", str(scenario), "--out", str(out),
+                                           "--quiet", "--jobs", "1"], stderr=subprocess.PIPE, text=True, cwd=ROOT,
+                                          env=env))
+            time.sleep(rng.uniform(0.0, 1.5))
+        results = [(q.wait(timeout=300), q.stderr.read()) for q in procs]
+        assert any(code == 0 for code, _ in results), results
+        for code, err in results:
+            assert "Traceback" not in err and code in (0, 2), results
+            if code == 2:
+                assert err.startswith("error: --out: is in use by another run") and err.count("\n") == 1, err
+        doc = assert_folder_matches_summary(out)
+        assert [c["status"] for c in doc["cases"]] == ["ok"] * 4
+
+
+class TestOversizedOrSelfReferencingYaml:
+    """Alias bombs, recursive aliases, deep nesting, long values and big files: a one-line
+    ScenarioError, quickly, in bounded memory; through the command line, exit 2."""
+
+    @staticmethod
+    def _document(rng):
+        kind = rng.choice(["bomb", "recursive", "deep", "long", "big", "many-keys"])
+        if kind == "bomb":
+            width, depth = rng.randint(5, 12), rng.randint(5, 10)
+            lines = [f"l0: &l0 [{', '.join(['1'] * width)}]"]
+            lines += [f"l{i}: &l{i} [{', '.join([f'*l{i - 1}'] * width)}]" for i in range(1, depth)]
+            where = rng.choice(["name", "cases", "trajectory"])
+            kind = "bomb" if width ** depth > 200_000 else "small bomb"  # the small ones fail validation
+            return kind, "\n".join(lines) + f"\n{where}: *l{depth - 1}\n"
+        if kind == "recursive":
+            return kind, rng.choice(["a: &a [*a]\n", "a: &a {b: *a}\n", "name: &n [1, [2, *n]]\n",
+                                     "cases: &c [{method: evaluate, fixed: *c}]\n"])
+        if kind == "deep":
+            n = rng.randint(2_000, 5_000)
+            return kind, "name: " + "[" * n + "]" * n + "\n"
+        if kind == "long":
+            return kind, "name: " + "x" * rng.randint(100_000, 900_000) + "\n"
+        if kind == "big":
+            return kind, "name: big\n" + "#" * (1024 * 1024 + rng.randint(1, 1000)) + "\n"
+        return kind, "".join(f"k{i}: {i}\n" for i in range(rng.randint(10_000, 20_000)))
+
+    def test_random_documents_in_process(self, tmp_path):
+        from prpr_nlp.io.scenario import read_yaml
+
+        rng = random.Random(SEED)
+        for j in range(16):
+            kind, text = self._document(rng)
+            f = tmp_path / f"d{j}.yaml"
+            f.write_text(text)
+            t0 = time.monotonic()
+            try:
+                load(f)
+            except ScenarioError as exc:
+                msg = str(exc)
+            else:
+                pytest.fail(f"{j} {kind}: accepted")
+            assert time.monotonic() - t0 < BUDGET_S, (j, kind)
+            assert "\n" not in msg and len(msg) < 400, (j, kind, msg[:500])
+            if kind in ("bomb", "recursive"):
+                with pytest.raises(ScenarioError, match="through aliases"):
+                    read_yaml(f)
+
+    def test_on_the_command_line(self, tmp_path):
+        rng = random.Random(SEED + 1)
+        for j in range(4):
+            kind, text = self._document(rng)
+            f = tmp_path / f"d{j}.yaml"
+            f.write_text(text)
+            p = run_cli("run", f, "--out", tmp_path / f"out{j}", timeout=CLI_TIMEOUT_S)
+            assert p.returncode == 2 and "Traceback" not in p.stderr, (kind, p.stderr[-500:])
+            lines = p.stderr.strip().splitlines()
+            assert len(lines) == 1 and len(lines[0]) < 400, (kind, p.stderr[:500])
+            assert not (tmp_path / f"out{j}").exists()
