@@ -629,3 +629,27 @@ def test_workers_exit_when_the_parent_is_killed(tmp_path):
         assert time.monotonic() < deadline, "workers outlived their parent"
         time.sleep(0.2)
 
+
+# --- the results contract is stated once, in docs/results.md ---------------------------
+
+def test_results_contract_names_every_field_column_status_and_limit():
+    from prpr_nlp.evaluation.case_result import SUMMARY_FIELDS, Status
+    from prpr_nlp.evaluation.metrics import CSV_COLUMNS
+    from prpr_nlp.exceptions import MAX_QUOTED
+    from prpr_nlp.io import scenario as scenario_io
+    from prpr_nlp.model import trajectory
+
+    doc = (ROOT / "docs" / "results.md").read_text()
+    fields = doc.split("with the fields", 1)[1].split("then `stats`", 1)[0]
+    assert [f.strip(" `,\n") for f in fields.split("`") if f.strip(" ,\n")] == list(SUMMARY_FIELDS)
+    assert ",".join(CSV_COLUMNS) in doc
+    for code in ("`0`", "`2`", "`130`"):
+        assert f"| {code} |" in doc
+    for kind in Status:
+        assert f"| `{kind.name}` |" in doc
+    assert f"{api.MAX_POSES:,} per trajectory" in doc
+    assert scenario_io.MAX_SCENARIO_BYTES == 1024 * 1024 and "at most 1 MiB" in doc
+    assert f"at most {scenario_io.MAX_YAML_NODES:,} values" in doc
+    assert trajectory.MAX_WAYPOINT_BYTES == 64 * 1024 * 1024 and "at most 64 MiB" in doc
+    assert f"| {MAX_QUOTED} characters |" in doc
+    assert "`inputs`" in doc and "DIR/.lock" in doc and "--force" in doc and "--max-poses" in doc
