@@ -653,3 +653,13 @@ def test_results_contract_names_every_field_column_status_and_limit():
     assert trajectory.MAX_WAYPOINT_BYTES == 64 * 1024 * 1024 and "at most 64 MiB" in doc
     assert f"| {MAX_QUOTED} characters |" in doc
     assert "`inputs`" in doc and "DIR/.lock" in doc and "--force" in doc and "--max-poses" in doc
+
+
+@pytest.mark.parametrize("where", ["cwd", "scenario-folder"])
+def test_force_does_not_clear_the_current_folder_or_the_scenarios_own(tmp_path, where):
+    """A careless --force: the folder of the scenario (or the current one) is never cleared."""
+    scenario = write_yaml(tmp_path / "s.yaml", spiral_dict(41, cases=EVALUATE))
+    out = "." if where == "cwd" else str(tmp_path)
+    line = _one_line(run_cli("run", scenario, "--out", out, "--force", cwd=tmp_path))
+    assert line.startswith("error: --force: will not clear")
+    assert scenario.is_file()

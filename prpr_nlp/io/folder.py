@@ -298,6 +298,22 @@ def clear(out: Path) -> None:
             p.unlink()
 
 
+def _check_clearable(out: Path, scenario, option: str) -> None:
+    """``--force`` clears a results folder, not the current folder, a home, the root, or a
+    folder that holds the scenario's own files."""
+    where = out.resolve()
+    cwd = Path.cwd().resolve()
+    if where == Path(where.anchor) or where == Path.home().resolve() or where == cwd or where in cwd.parents:
+        raise ScenarioError("force", "will not clear the current folder, a parent of it, a home or the root",
+                            str(out))
+    mine = [Path(scenario.base_dir).resolve()]
+    if scenario.trajectory.get("kind") == "csv":
+        mine.append((Path(scenario.base_dir) / scenario.trajectory["path"]).resolve())
+    for p in mine:
+        if p == where or where in p.parents:
+            raise ScenarioError("force", "will not clear a folder that holds the scenario's own files", str(out))
+
+
 def prepare(out: Path, scenario, *, resume: bool, force: bool, option: str) -> dict:
     """Apply the folder rule to a locked folder; return its summary.json on a resume.
 
@@ -311,6 +327,7 @@ def prepare(out: Path, scenario, *, resume: bool, force: bool, option: str) -> d
     """
     out = Path(out)
     if force:
+        _check_clearable(out, scenario, option)
         clear(out)
         return {}
     stray = _stray(out)
