@@ -9,6 +9,7 @@ through the model.
 from __future__ import annotations
 
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 import multiprocessing
 import os
 import signal
@@ -59,6 +60,19 @@ def _watch_parent(parent: int) -> None:
             os._exit(1)
 
 
+#: Status of a case whose worker process died before it returned (a resume runs it again).
+WORKER_DIED = "failed: its worker process died"
+
+
+def worker_died(scenario, case, tr, F) -> CaseResult:
+    """The result of a case whose worker process died: no poses, and the status says so."""
+    model = Model(scenario.manipulator.geometry, case.manipulator)
+    sol = Solution(rho1=np.zeros((0, 3)), status=WORKER_DIED,
+                   message="the process running this case ended without a result (killed, or out of memory); "
+                           "--resume runs it again")
+    return build_case_result(case, model, tr, F, sol, scenario, 0.0)
+
+
 def _worker_init(threads: int, parent: int | None = None) -> None:
     # The parent owns Ctrl-C and SIGTERM: it records what finished and stops the workers.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -99,7 +113,13 @@ def run_cases(scenario, cases, tr, F, jobs: int, on_result) -> None:
         while pending:
             done, _ = wait(pending, return_when=FIRST_COMPLETED)
             for fut in sorted(done, key=pending.get):
-                on_result(pending.pop(fut), fut.result())
+                j = pending.pop(fut)
+                try:
+                    res = fut.result()
+                except BrokenProcessPool:  # a worker was killed (out of memory, kill -9): no result
+                    interrupt.check()
+                    res = worker_died(scenario, cases[j], tr, F)
+                on_result(j, res)
     except BaseException:
         for proc in list(getattr(pool, "_processes", {}).values()):
             proc.terminate()

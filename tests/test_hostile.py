@@ -80,13 +80,17 @@ def _signal_after(args, delay, sig=signal.SIGINT, cwd=ROOT):
     return proc.returncode, err
 
 
-@pytest.mark.parametrize("where", ["global-stage2", "ppmp-ipopt"])
+@pytest.mark.parametrize("where", ["global-stage2", "ppmp-ipopt", "ppmp-newton-pass"])
 def test_interrupt_inside_ipopt_stops_the_run(tmp_path, where):
-    """Issue 15 #1: CasADi turns a Ctrl-C inside IPOPT into a verdict; the run must stop anyway."""
+    """Issue 15 #1: CasADi turns a Ctrl-C inside IPOPT into a verdict; the run must stop anyway
+    (and inside a CasADi function call, as in a PPMP pass, into a RuntimeError)."""
     d = spiral_dict(101)
     if where == "global-stage2":
         d["cases"] = [{"method": "global", "fixed": ["11"]}, {"method": "ppmp", "fixed": "all-combinations"}]
         delay = 9.0
+    elif where == "ppmp-newton-pass":
+        d["cases"] = [{"method": "ppmp", "fixed": "all-combinations"}]
+        delay = 4.0
     else:
         d["solver"]["step2"] = "ipopt"
         d["cases"] = [{"method": "ppmp", "fixed": "all-combinations"}]
@@ -663,3 +667,26 @@ def test_force_does_not_clear_the_current_folder_or_the_scenarios_own(tmp_path, 
     line = _one_line(run_cli("run", scenario, "--out", out, "--force", cwd=tmp_path))
     assert line.startswith("error: --force: will not clear")
     assert scenario.is_file()
+
+
+def test_a_killed_worker_is_an_honest_status_and_resumes(tmp_path):
+    """A worker killed (out of memory, kill -9): no traceback, its case says so, --resume reruns it."""
+    d = spiral_dict(101)
+    d["cases"] = [{"method": "global", "fixed": ["11"]}, {"method": "global", "fixed": ["21"]}]
+    scenario = write_yaml(tmp_path / "s.yaml", d)
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "prpr_nlp", "run", str(scenario), "--out", str(out),
+                             "--jobs", "2"], cwd=ROOT, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 60
+    while len(_children(proc.pid)) < 2:
+        assert time.monotonic() < deadline and proc.poll() is None
+        time.sleep(0.2)
+    time.sleep(1.0)
+    os.kill(_children(proc.pid)[0], signal.SIGKILL)
+    _, err = proc.communicate(timeout=300)
+    assert proc.returncode == 0 and "Traceback" not in err, err
+    doc = assert_folder_matches_summary(out)
+    assert "failed: its worker process died" in [c["status"] for c in doc["cases"]]
+    p = run_cli("run", scenario, "--resume", out, "--jobs", "1", "--quiet")
+    assert p.returncode == 0, p.stderr
+    assert "failed: its worker process died" not in [c["status"] for c in assert_folder_matches_summary(out)["cases"]]

@@ -33,6 +33,8 @@ from ..exceptions import ResultsError, ScenarioError
 from ..model import Geometry, Model
 from .files import read_steps_csv
 
+#: A case whose worker process died: not finished, a resume runs it again (as prpr_nlp.runner.WORKER_DIED).
+WORKER_DIED = "failed: its worker process died"
 #: The entries a run writes into its folder (and only these, with the lock file).
 RESULT_FILES = ("summary.json", "summary.csv", "table1.md", "report.md")
 RESULT_DIRS = ("cases", "figures")
@@ -389,7 +391,7 @@ def tidy(out: Path, keep_csvs: set) -> None:
 def verified_case(out: Path, entry: dict, scenario, tr, F, models: dict) -> CaseResult | None:
     """The finished case ``entry`` of a summary, if its CSV bears out every figure;
     None (the case is run again) otherwise."""
-    if entry_problem(entry) or entry["status"] == INTERRUPTED:
+    if entry_problem(entry) or entry["status"] in (INTERRUPTED, WORKER_DIED):
         return None
     try:
         spec = scenario.case(entry["case"])
