@@ -233,6 +233,7 @@ def run(scenario: Scenario, out=None, methods=None, jobs: int = 1, progress=None
             raise ScenarioError("resume", "no readable summary.json in the results folder", str(out))
     with interrupt.handling_signals():
         lock = None if out is None else folder.FolderLock(out, option)
+        doc: dict = {}
         try:
             if lock is not None:
                 lock.acquire()
@@ -242,7 +243,7 @@ def run(scenario: Scenario, out=None, methods=None, jobs: int = 1, progress=None
                     lock.release(remove_created=True)
                     lock = None
                     raise
-            return _run_locked(scenario, out, cases, jobs, progress, resume, doc if resume else {})
+            return _run_locked(scenario, out, cases, jobs, progress, resume, doc)
         finally:
             if lock is not None:
                 lock.release()

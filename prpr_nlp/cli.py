@@ -1,9 +1,10 @@
 """Command line: ``python -m prpr_nlp run SCENARIO.yaml --out DIR [--plots]``, ``plot DIR``
 and ``configs``. A thin layer over :mod:`prpr_nlp.api`: argument parsing, progress
-lines, signals and exit codes (docs/cli.md).
+lines, signals and exit codes.
 
 Exit status: 0 done; 2 a bad scenario, option or results folder (one line on
-stderr, nothing written); 130 interrupted (the finished cases are kept).
+stderr, nothing written); 130 interrupted (the finished cases are kept). The
+results contract, with the folder rule, resume and limits: docs/results.md.
 """
 
 from __future__ import annotations

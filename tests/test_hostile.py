@@ -690,3 +690,8 @@ def test_a_killed_worker_is_an_honest_status_and_resumes(tmp_path):
     p = run_cli("run", scenario, "--resume", out, "--jobs", "1", "--quiet")
     assert p.returncode == 0, p.stderr
     assert "failed: its worker process died" not in [c["status"] for c in assert_folder_matches_summary(out)["cases"]]
+
+
+def test_resume_without_a_folder_runs_in_memory():
+    sc = prpr_nlp.load_scenario(spiral_dict(41, cases=EVALUATE))
+    assert prpr_nlp.run(sc, resume=True).cases[0].ok
