@@ -695,3 +695,14 @@ def test_a_killed_worker_is_an_honest_status_and_resumes(tmp_path):
 def test_resume_without_a_folder_runs_in_memory():
     sc = prpr_nlp.load_scenario(spiral_dict(41, cases=EVALUATE))
     assert prpr_nlp.run(sc, resume=True).cases[0].ok
+
+
+def test_plot_never_reads_outside_the_folder(tmp_path):
+    """A summary.json edited to point a case at another file: one line, exit 2, nothing read."""
+    _, out = _evaluate_run(tmp_path)
+    (tmp_path / "secret.csv").write_text((out / CASE_CSV).read_text())
+    doc = _summary(out)
+    doc["cases"][0]["case"] = "../../secret"
+    doc["cases"][0]["steps_csv"] = "cases/../../secret.csv"
+    (out / "summary.json").write_text(json.dumps(doc))
+    assert "case id" in _one_line(run_cli("plot", out))

@@ -14,6 +14,7 @@ import json
 import math
 import os
 from pathlib import Path
+import re
 import shutil
 import tempfile
 
@@ -74,6 +75,8 @@ def entry_problem(entry) -> str | None:
         return "has a fixed or initial_rho1_m that is not a list"
     if not isinstance(entry["singularity_guard"], bool):
         return "has a singularity_guard that is not true or false"
+    if not re.fullmatch(r"[A-Za-z0-9_.+-]+", entry["case"]):  # as the scenario's case ids: no path in it
+        return "has a case id that is not a scenario's"
     if entry["steps_csv"] and entry["steps_csv"] != f"cases/{entry['case']}.csv":
         return "has a steps_csv outside cases/"
     if not isinstance(entry.get("stats", {}), dict):
