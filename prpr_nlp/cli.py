@@ -121,6 +121,27 @@ def cmd_run(args) -> int:
 
 
 def _plot(out, fmt, cases, poses, quiet) -> None:
+    from .exceptions import ScenarioError
+
+    lock = None
+    if Path(out).is_dir():  # a run writing into the folder would remove the figures drawn meanwhile
+        from .io.folder import FolderLock
+
+        lock = FolderLock(Path(out), "dir")
+        try:
+            lock.acquire()
+        except ScenarioError as exc:
+            if "in use" in exc.problem:
+                raise
+            lock = None  # a folder we may read but not write: plot_results says so below
+    try:
+        _draw(out, fmt, cases, poses, quiet)
+    finally:
+        if lock is not None:
+            lock.release()
+
+
+def _draw(out, fmt, cases, poses, quiet) -> None:
     import matplotlib
 
     matplotlib.use("Agg")  # the command line draws to files only

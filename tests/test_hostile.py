@@ -706,3 +706,18 @@ def test_plot_never_reads_outside_the_folder(tmp_path):
     doc["cases"][0]["steps_csv"] = "cases/../../secret.csv"
     (out / "summary.json").write_text(json.dumps(doc))
     assert "case id" in _one_line(run_cli("plot", out))
+
+
+def test_plot_into_a_folder_in_use_is_refused(tmp_path):
+    """A run into the folder removes the figures at its start: plot waits for no one, it refuses."""
+    from prpr_nlp.io.folder import FolderLock
+
+    _, out = _evaluate_run(tmp_path)
+    lock = FolderLock(out, "out").acquire()
+    try:
+        assert "in use by another run" in _one_line(run_cli("plot", out))
+    finally:
+        lock.release()
+    assert not (out / "figures").exists()
+    assert run_cli("plot", out, "--quiet").returncode == 0 and (out / "figures").is_dir()
+    assert not (out / ".lock").exists()
