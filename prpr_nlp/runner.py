@@ -9,13 +9,17 @@ through the model.
 from __future__ import annotations
 
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 import multiprocessing
 import os
 import signal
+import threading
 import time
 
+import numpy as np
+
 from . import interrupt
-from .evaluation.case_result import CaseResult, build_case_result
+from .evaluation.case_result import CaseResult, Solution, build_case_result
 from .methods import registry
 from .methods import threads as threads_mod
 from .model import Model
@@ -28,17 +32,49 @@ def run_case(scenario, case, tr, F) -> CaseResult:
     """
     model = Model.of(scenario.manipulator.geometry, case.manipulator)
     t0 = time.perf_counter()
-    sol = registry.method(case.method)(scenario, case, model, tr, F)
+    try:
+        sol = registry.method(case.method)(scenario, case, model, tr, F)
+    except Exception as exc:  # noqa: BLE001 - a method's defect becomes the case's status, not the run's end
+        interrupt.check()  # CasADi reports an interruption as a RuntimeError of its own
+        text = " ".join(str(exc).split())
+        sol = Solution(rho1=np.zeros((0, 3)), status=f"failed: {type(exc).__name__} in method {case.method}",
+                       message=(text[:200] + " ...") if len(text) > 200 else text)
     interrupt.check()
     res = build_case_result(case, model, tr, F, sol, scenario, 0.0)
     res.wall_s = time.perf_counter() - t0
     return res
 
 
-def _worker_init(threads: int) -> None:
+#: Seconds between two looks of a worker at its parent (it exits when the parent is gone).
+WATCHDOG_S = 0.5
+
+
+def _watch_parent(parent: int) -> None:
+    while True:
+        time.sleep(WATCHDOG_S)
+        if os.getppid() != parent:  # the parent died (even by SIGKILL): nobody will read our result
+            os._exit(1)
+
+
+#: Status of a case whose worker process died before it returned (a resume runs it again).
+WORKER_DIED = "failed: its worker process died"
+
+
+def worker_died(scenario, case, tr, F) -> CaseResult:
+    """The result of a case whose worker process died: no poses, and the status says so."""
+    model = Model(scenario.manipulator.geometry, case.manipulator)
+    sol = Solution(rho1=np.zeros((0, 3)), status=WORKER_DIED,
+                   message="the process running this case ended without a result (killed, or out of memory); "
+                           "--resume runs it again")
+    return build_case_result(case, model, tr, F, sol, scenario, 0.0)
+
+
+def _worker_init(threads: int, parent: int | None = None) -> None:
     # The parent owns Ctrl-C and SIGTERM: it records what finished and stops the workers.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     threads_mod.grant(threads)
+    threading.Thread(target=_watch_parent, args=(parent or os.getppid(),), daemon=True,
+                     name="prpr_nlp-parent-watchdog").start()
 
 
 def _run_one(scenario, case):
@@ -62,13 +98,19 @@ def run_cases(scenario, cases, tr, F, jobs: int, on_result) -> None:
     jobs = min(jobs, len(cases))
     share = max(1, (os.cpu_count() or 1) // jobs)
     pool = ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn"),
-                               initializer=_worker_init, initargs=(share,))
+                               initializer=_worker_init, initargs=(share, os.getpid()))
     try:
         pending = {pool.submit(_run_one, scenario, case): j for j, case in enumerate(cases)}
         while pending:
             done, _ = wait(pending, return_when=FIRST_COMPLETED)
             for fut in sorted(done, key=pending.get):
-                on_result(pending.pop(fut), fut.result())
+                j = pending.pop(fut)
+                try:
+                    res = fut.result()
+                except BrokenProcessPool:  # a worker was killed (out of memory, kill -9): no result
+                    interrupt.check()
+                    res = worker_died(scenario, cases[j], tr, F)
+                on_result(j, res)
     except BaseException:
         for proc in list(getattr(pool, "_processes", {}).values()):
             proc.terminate()
