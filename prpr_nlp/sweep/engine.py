@@ -1,0 +1,255 @@
+"""Running a sweep on Dask's distributed scheduler.
+
+Without a scheduler address a local cluster of worker processes is started
+(``distributed.LocalCluster``, one thread per worker) and closed at the end; with
+one (``tcp://host:8786``) the cases are submitted to that scheduler's workers. One
+task is one case of one point; the results are gathered as they complete, and a
+point's folder ``DIR/points/<point-id>/`` is written, atomically, as soon as all its
+cases are in: the same files ``run`` writes, from the same numbers.
+
+Faults: a task that raises (or that Dask gives up on after workers died running it)
+becomes a case with a ``failed: ...`` status and the sweep goes on; a worker lost
+mid-task has its tasks rerun elsewhere by Dask. Ctrl-C or SIGTERM cancels what is
+queued, keeps the finished points and raises :class:`SweepInterrupted`.
+"""
+
+from __future__ import annotations
+
+from contextlib import contextmanager
+import json
+import os
+from pathlib import Path
+import shutil
+import time
+import uuid
+
+from .. import interrupt
+from ..evaluation.case_result import INTERRUPTED, CaseResult
+from ..evaluation.run_result import RunResult
+from ..exceptions import PrprError, ResultsError, ScenarioError
+from ..io import folder
+from ..io.files import write_case_csv, write_summary
+from ..reporting.report import write_report
+from ..reporting.table1 import write_table1
+from .results import SweepResult, read_manifest, write_manifest, write_markdown, write_tables
+from .spec import SweepSpec, load_sweep
+from .tasks import run_point_case
+
+#: Seconds to wait for a remote scheduler to answer.
+CONNECT_TIMEOUT_S = 20
+
+
+class SweepInterrupted(PrprError, KeyboardInterrupt):
+    """Ctrl-C or SIGTERM stopped :func:`sweep`; ``result`` holds the finished points (also on disk)."""
+
+    def __init__(self, result: SweepResult):
+        super().__init__("interrupted")
+        self.result = result
+
+
+def distributed_module():
+    """``distributed``, or a one-line error saying how to install it."""
+    try:
+        import distributed
+    except ImportError:
+        raise PrprError("sweep needs Dask's distributed scheduler, which is not installed: "
+                        "pip install 'prpr_nlp[sweep]' (or 'dask[distributed]')") from None
+    return distributed
+
+
+@contextmanager
+def dask_client(scheduler, workers, say):
+    """``(client, threads per task)``: a local cluster started here, or a running scheduler's.
+    The client, and the cluster if one was started, are closed on the way out, whatever happens."""
+    distributed = distributed_module()
+    cluster = client = None
+    try:
+        if scheduler is None:
+            n = workers or os.cpu_count() or 1
+            cluster = distributed.LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                                               dashboard_address=":0")
+            client = distributed.Client(cluster)
+            say(f"started a local Dask cluster of {n} worker process(es); dashboard: {cluster.dashboard_link}")
+            share = max(1, (os.cpu_count() or 1) // n)
+        else:
+            try:
+                client = distributed.Client(scheduler, timeout=CONNECT_TIMEOUT_S)
+            except (OSError, TimeoutError, ValueError) as exc:
+                raise ScenarioError("scheduler", f"cannot connect to the Dask scheduler ({exc})", scheduler) from None
+            n = len(client.scheduler_info().get("workers", {}))
+            say(f"connected to the Dask scheduler {scheduler} ({n} worker(s) now); dashboard: {client.dashboard_link}")
+            share = None  # a remote worker's own cores (start workers with --nthreads 1)
+        yield client, share
+    finally:
+        if client is not None:
+            client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+def failed_case(case, exc: BaseException) -> CaseResult:
+    """The result of a task that did not return: a ``failed: ...`` status, no numbers, no CSV."""
+    r = CaseResult.interrupted(case)
+    r.status = f"failed: {type(exc).__name__}"
+    r.message = " ".join(str(exc).split())[:300] or type(exc).__name__
+    return r
+
+
+def write_point(out: Path, point, cases: list) -> RunResult:
+    """``DIR/points/<id>/`` as ``run`` writes it, built beside it and renamed into place."""
+    points = Path(out) / "points"
+    points.mkdir(parents=True, exist_ok=True)
+    token = uuid.uuid4().hex[:8]
+    tmp, final, old = points / f".{point.id}.tmp-{token}", points / point.id, points / f".{point.id}.old-{token}"
+    tmp.mkdir()
+    try:
+        for r in cases:
+            if r.steps_csv:
+                write_case_csv(tmp, r)
+        write_summary(tmp, point.scenario, cases)
+        if any(c.method != "evaluate" for c in cases):
+            write_table1(tmp)
+        write_report(tmp)
+        if final.exists():
+            os.rename(final, old)
+        os.rename(tmp, final)
+    finally:
+        for leftover in (tmp, old):
+            if leftover.exists():
+                shutil.rmtree(leftover, ignore_errors=True)
+    return RunResult(scenario=point.scenario.to_dict(), cases=list(cases), out=final)
+
+
+def finished_points(out: Path, spec: SweepSpec) -> dict:
+    """The points already written in ``out`` by this same sweep (``--resume``), by id."""
+    try:
+        manifest = read_manifest(out)
+    except ResultsError:
+        raise ScenarioError("resume", "no readable sweep.json in the sweep folder", str(out)) from None
+    if manifest["hash"] != spec.hash:
+        raise ScenarioError("resume", "the sweep changed since this folder was written (its hash differs); "
+                                      "use another --out", str(out))
+    done = {}
+    for p in spec.points:
+        d = Path(out) / "points" / p.id
+        if not (d / "summary.json").is_file():
+            continue
+        try:
+            run = folder.load_results(d)
+        except ResultsError:
+            continue
+        if run.scenario == json.loads(json.dumps(p.scenario.to_dict())) and all(
+                c.status != INTERRUPTED for c in run.cases):
+            done[p.id] = run
+    return done
+
+
+def _point_line(k: int, n: int, point, run: RunResult, t0: float) -> str:
+    ok = [c for c in run.cases if c.ok and c.max_force_N is not None]
+    best = min(ok, key=lambda c: c.max_force_N) if ok else None
+    low = f"; lowest max force {best.case} {best.max_force_N:.1f} N" if best else ""
+    return (f"[{k}/{n}] point {point.id}: {len(ok)} of {len(run.cases)} cases ok{low} "
+            f"({time.perf_counter() - t0:.1f} s)")
+
+
+def _run_points(client, share, todo, out: Path, result: SweepResult, say) -> None:
+    from distributed import as_completed
+
+    token = uuid.uuid4().hex[:8]
+    futures = {}
+    for p in todo:
+        for c in p.scenario.cases:
+            fut = client.submit(run_point_case, p.scenario, c.id, share, key=f"prpr-{p.id}-{c.id}-{token}",
+                                pure=False, retries=0)
+            futures[fut] = (p, c)
+    arrived = {p.id: {} for p in todo}
+    total, t0 = len(result.spec.points), time.perf_counter()
+    try:
+        for fut in as_completed(list(futures)):
+            p, c = futures.pop(fut)
+            try:
+                res = fut.result()
+            except Exception as exc:  # the task raised, or Dask gave up on it (KilledWorker ...)
+                interrupt.check()
+                res = failed_case(c, exc)
+                say(f"warning: point {p.id}, case {c.id}: {res.status} ({res.message})")
+            fut.release()
+            arrived[p.id][c.id] = res
+            if len(arrived[p.id]) == len(p.scenario.cases):
+                run = write_point(out, p, [arrived[p.id][x.id] for x in p.scenario.cases])
+                result.points[p.id] = run
+                write_tables(out, result.spec, result.points)
+                say(_point_line(len(result.points), total, p, run, t0))
+    finally:
+        if futures:
+            client.cancel(list(futures))
+
+
+def sweep(source, out, scheduler=None, workers=None, resume=False, progress=None) -> SweepResult:
+    """Run a sweep: every case of every point, on Dask; write ``out`` as points finish.
+
+    Parameters
+    ----------
+    source : str, Path, dict or SweepSpec
+        A sweep YAML file (see docs/sweeps.md), or its content.
+    out : str or Path
+        The sweep folder: ``sweep.json``, ``sweep.csv``, ``sweep.md``, ``figures/`` and
+        ``points/<point-id>/`` (each an ordinary results folder).
+    scheduler : str, optional
+        A running Dask scheduler (``tcp://host:8786``); None: start a local cluster.
+    workers : int, optional
+        Worker processes of the local cluster (default: the machine's cores).
+    resume : bool
+        Keep the points already written in ``out`` by the same sweep; refuse a changed sweep.
+    progress : callable, optional
+        Called with one line of text per event (cluster started, point finished, task failed).
+
+    Returns
+    -------
+    SweepResult
+        The spec, the folder and each point's RunResult, by point id.
+
+    Raises
+    ------
+    ScenarioError
+        A bad sweep file, point or option, before anything is written.
+    PrprError
+        Dask's distributed scheduler is not installed.
+    SweepInterrupted
+        Ctrl-C or SIGTERM; ``.result`` holds the finished points (also in ``out``).
+    """
+    spec = source if isinstance(source, SweepSpec) else load_sweep(source)
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
+        raise ScenarioError("workers", "must be at least 1", workers)
+    if scheduler is not None and workers is not None:
+        raise ScenarioError("workers", "applies to the local cluster only, not with a scheduler", workers)
+    if scheduler is not None and (not isinstance(scheduler, str) or not scheduler):
+        raise ScenarioError("scheduler", "must be a Dask scheduler address such as tcp://host:8786", scheduler)
+    out = Path(out)
+    folder.check_writable(out, "resume" if resume else "out")
+    distributed_module()
+    say = progress or (lambda text: None)
+    done = finished_points(out, spec) if resume else {}
+    out.mkdir(parents=True, exist_ok=True)
+    write_manifest(out, spec)
+    result = SweepResult(spec=spec, out=out, points=dict(done))
+    if done:
+        say(f"resuming: {len(done)} of {len(spec.points)} points already done")
+    todo = [p for p in spec.points if p.id not in done]
+    with interrupt.handling_signals():
+        try:
+            if todo:
+                with dask_client(scheduler, workers, say) as (client, share):
+                    _run_points(client, share, todo, out, result, say)
+        except BaseException:  # the interruption may surface as another type: see prpr_nlp.interrupt
+            if not interrupt.requested():
+                raise
+            result.interrupted = True
+            write_tables(out, spec, result.points)
+            raise SweepInterrupted(result) from None
+    write_tables(out, spec, result.points)
+    from .plots import plot_sweep
+
+    files = plot_sweep(out)
+    write_markdown(out, files)
+    return result
