@@ -16,6 +16,7 @@ Importing the package changes no environment variable and no matplotlib backend.
 
 __version__ = "0.2.0"
 
+from . import sweep  # noqa: E402, F401  (issue 14: prpr_nlp.sweep(...) runs a sweep; no Dask imported here)
 from .api import RunInterrupted, configs_dir, load_results, load_scenario, run, solve  # noqa: E402
 from .evaluation import CaseResult, RunResult, Status  # noqa: E402
 from .exceptions import PrprError, ResultsError, ScenarioError  # noqa: E402

@@ -55,6 +55,9 @@ def _parser() -> argparse.ArgumentParser:
     q.add_argument("--quiet", action="store_true", help="no progress on stderr")
     sub.add_parser("configs", help="print the folder of the bundled scenario files",
                    description="Print the folder of the bundled scenarios (spiral.yaml, quickstart.yaml ...).")
+    from .sweep.cli import add_parser as add_sweep_parser  # issue 14: the sweep subcommand (prpr_nlp/sweep/cli.py)
+
+    add_sweep_parser(sub)
     return p
 
 
@@ -104,6 +107,11 @@ def _plot(out, fmt, cases, poses, quiet) -> None:
     import matplotlib
 
     matplotlib.use("Agg")  # the command line draws to files only
+    if (Path(out) / "sweep.json").is_file():  # issue 14: a sweep folder has figures of its own
+        from .sweep.plots import replot
+
+        replot(out, fmt, lambda text: _say(quiet, text))
+        return
     from .exceptions import ResultsError
     from .reporting.plots import plot_results
     from .reporting.report import write_report
@@ -146,9 +154,10 @@ def cmd_configs(args) -> int:
 def main(argv=None) -> int:
     args = _parser().parse_args(argv)
     from .exceptions import PrprError, ScenarioError
+    from .sweep.cli import cmd_sweep  # issue 14
 
     try:
-        return {"run": cmd_run, "plot": cmd_plot, "configs": cmd_configs}[args.command](args)
+        return {"run": cmd_run, "plot": cmd_plot, "configs": cmd_configs, "sweep": cmd_sweep}[args.command](args)
     except ScenarioError as exc:
         path = _OPTION.get(exc.path, exc.path)
         print(f"error: {path}{str(exc)[len(exc.path):]}", file=sys.stderr)
