@@ -1,0 +1,330 @@
+"""Sweeps on Dask (issue 14): the sweep file's validation, a real scheduler and two workers
+as separate processes, a worker killed mid-sweep, resume and Ctrl-C.
+
+Points are 101-pose spirals with light solver settings and four cases (ppmp and global,
+two combinations), so that the whole module runs in about a minute and a half on 2 cores.
+"""
+
+import json
+import os
+from pathlib import Path
+import signal
+import socket
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from conftest import ROOT, write_yaml
+
+pytest.importorskip("distributed")
+
+import prpr_nlp  # noqa: E402
+from prpr_nlp.cli import main  # noqa: E402
+from prpr_nlp.exceptions import ScenarioError  # noqa: E402
+from prpr_nlp.io.files import read_steps_csv  # noqa: E402
+from prpr_nlp.sweep.spec import load_sweep, point_id  # noqa: E402
+
+#: A light base: 101 poses, few multistarts, no energy stage (a case solves in about a second).
+BASE = {
+    "name": "sweep_test",
+    "trajectory": {"kind": "spiral", "poses": 101},
+    "solver": {"multistart_points": 8, "local_searches": 1, "local_evaluations": 40, "global_refine": 1,
+               "dp_grid_m": 0.03, "second_stage": "none"},
+    "cases": [{"method": "ppmp", "fixed": ["11", "31"]}, {"method": "ppmp", "fixed": ["21"]},
+              {"method": "global", "fixed": ["11", "31"]}, {"method": "global", "fixed": ["21"]}],
+}
+SIDES = [0.04, 0.05, 0.06]
+
+
+def sweep_dict(**over):
+    d = {"name": "t", "base": json.loads(json.dumps(BASE)), "vary": {"manipulator.platform_side_m": SIDES}}
+    d.update(over)
+    return d
+
+
+def env():
+    return dict(os.environ, PYTHONPATH=str(ROOT), MPLBACKEND="Agg")
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def stop(procs) -> None:
+    """Terminate the processes this test started, by their pid; kill what does not exit."""
+    for p in procs:
+        if p.poll() is None:
+            p.terminate()
+    for p in procs:
+        try:
+            p.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait(timeout=10)
+
+
+def assert_point_equals_run(point_dir: Path, scenario) -> None:
+    """A sweep's point folder holds what ``run`` gives for the point's scenario (but the wall times)."""
+    plain = prpr_nlp.run(scenario)
+    got = prpr_nlp.load_results(point_dir)
+    assert got.scenario == json.loads(json.dumps(scenario.to_dict()))
+    summary = json.loads((point_dir / "summary.json").read_text())
+    assert summary["scenario"] == json.loads(json.dumps(scenario.to_dict()))
+    assert [c.case for c in got] == [c.case for c in plain]
+    for a, b in zip(plain, got):
+        assert (a.max_force_N, a.energy_J, a.status) == (b.max_force_N, b.energy_J, b.status), a.case
+        assert a.max_force_between_steps_N == b.max_force_between_steps_N
+        steps = read_steps_csv(point_dir / b.steps_csv)
+        for col, values in a.steps.items():
+            assert np.array_equal(np.asarray(values, float), steps[col], equal_nan=True), (a.case, col)
+
+
+# --- the sweep file ---------------------------------------------------------------------------
+
+
+def test_points_product_zip_and_stable_ids(tmp_path):
+    spec = load_sweep(sweep_dict(vary={"manipulator.platform_side_m": [0.04, 0.05], "wrench.moment_Nm": [0, 5]}))
+    assert [p.id for p in spec.points] == ["platform_side_m=0.04_moment_Nm=0", "platform_side_m=0.04_moment_Nm=5",
+                                           "platform_side_m=0.05_moment_Nm=0", "platform_side_m=0.05_moment_Nm=5"]
+    assert spec.points[3].scenario.wrench["moment_Nm"] == 5.0
+    assert spec.points[3].scenario.manipulator.platform_side_m == 0.05
+    zipped = load_sweep(sweep_dict(mode="zip", vary={"manipulator.platform_side_m": [0.04, 0.05],
+                                                     "wrench.moment_Nm": [0, 5]}))
+    assert [p.values for p in zipped.points] == [{"manipulator.platform_side_m": 0.04, "wrench.moment_Nm": 0},
+                                                 {"manipulator.platform_side_m": 0.05, "wrench.moment_Nm": 5}]
+    # an id depends on the values only: adding values to a list keeps the others' ids
+    longer = load_sweep(sweep_dict(vary={"manipulator.platform_side_m": [0.03, 0.04, 0.05]}))
+    assert {p.id for p in load_sweep(sweep_dict()).points} - {p.id for p in longer.points} == {
+        "platform_side_m=0.06"}
+    # a whole section as a value replaces the section
+    sections = load_sweep(sweep_dict(vary={"trajectory": [{"kind": "circle", "poses": 41}, {"kind": "spiral",
+                                                                                               "poses": 41}]}))
+    assert [p.scenario.trajectory["kind"] for p in sections.points] == ["circle", "spiral"]
+    assert sections.points[0].id.startswith("trajectory=circle-")
+    assert point_id({"a.b": 1, "c.b": 2}) == "a.b=1_c.b=2"
+    # methods: keeps the base's cases of those methods; set: applies to every point
+    only = load_sweep(sweep_dict(methods=["global"], set={"trajectory.poses": 41}))
+    assert {c.method for p in only.points for c in p.scenario.cases} == {"global"}
+    assert {p.scenario.trajectory["poses"] for p in only.points} == {41}
+    # base: a file relative to the sweep file
+    (tmp_path / "sub").mkdir()
+    write_yaml(tmp_path / "sub" / "base.yaml", BASE)
+    from_file = load_sweep(write_yaml(tmp_path / "sub" / "s.yaml", sweep_dict(base="base.yaml")))
+    assert from_file.hash == load_sweep(sweep_dict()).hash
+    assert len(load_sweep(ROOT / "configs" / "sweep_platform.yaml").points) == 4
+    assert sum(len(p.scenario.cases) for p in load_sweep(ROOT / "configs" / "sweep_platform.yaml").points) == 64
+
+
+BAD = [
+    ("unknown key", {"varry": {}}, "error: varry: unknown key of a sweep"),
+    ("vary not a list", {"vary": {"manipulator.platform_side_m": 0.04}},
+     "error: vary.manipulator.platform_side_m: must be a non-empty list of values, got 0.04"),
+    ("vary the cases", {"vary": {"cases": [[]]}}, "error: vary.cases: must be a dotted key under"),
+    ("bad point", {"vary": {"manipulator.platform_side_m": [0.05, 0.4]}},
+     "error: points[1].manipulator.platform_side_m: must be smaller than base_side_m, got 0.4 "
+     "(at manipulator.platform_side_m=0.4)"),
+    ("unknown scenario key", {"vary": {"manipulator.platform_sid": [0.05]}},
+     "error: points[0].manipulator.platform_sid: unknown key"),
+    ("zip lengths", {"mode": "zip", "vary": {"manipulator.platform_side_m": [0.04, 0.05], "wrench.moment_Nm": [1]}},
+     "error: vary: mode zip needs lists of one length"),
+    ("mode", {"mode": "grid"}, "error: mode: must be one of product, zip, got 'grid'"),
+    ("base missing", {"base": "nowhere.yaml"}, "error: base: file not found"),
+    ("method", {"methods": ["fast"]}, "error: methods[0]: unknown method"),
+    ("duplicate point", {"vary": {"manipulator.platform_side_m": [0.05, 0.05]}},
+     "error: points[1]: has the same values as points[0]"),
+]
+
+
+@pytest.mark.parametrize("label,change,message", BAD, ids=[b[0] for b in BAD])
+def test_bad_sweeps_give_one_line_status_2_and_write_nothing(tmp_path, capsys, label, change, message):
+    f = write_yaml(tmp_path / "s.yaml", sweep_dict(**change))
+    out = tmp_path / "out"
+    assert main(["sweep", str(f), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(message), err
+    assert err.count("\n") == 1
+    assert not out.exists()
+
+
+def test_bad_options(tmp_path, capsys):
+    f = write_yaml(tmp_path / "s.yaml", sweep_dict())
+    assert main(["sweep", str(f), "--out", str(tmp_path / "o"), "--workers", "0"]) == 2
+    assert capsys.readouterr().err == "error: --workers: must be at least 1, got 0\n"
+    assert main(["sweep", str(f), "--out", str(tmp_path / "o"), "--resume"]) == 2
+    assert capsys.readouterr().err.startswith("error: --resume: no readable sweep.json")
+    assert not (tmp_path / "o").exists()
+    with pytest.raises(ScenarioError, match="workers: applies to the local cluster only"):
+        prpr_nlp.sweep(sweep_dict(), tmp_path / "o", scheduler="tcp://127.0.0.1:1", workers=2)
+
+
+def test_without_dask_one_line_and_import_prpr_nlp_loads_no_dask(tmp_path):
+    f = write_yaml(tmp_path / "s.yaml", sweep_dict())
+    code = ("import sys; sys.modules['distributed'] = None; sys.modules['dask'] = None\n"
+            "from prpr_nlp.cli import main; sys.exit(main(sys.argv[1:]))")
+    r = subprocess.run([sys.executable, "-c", code, "sweep", str(f), "--out", str(tmp_path / "o")], env=env(),
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2
+    assert r.stderr.startswith("error: sweep needs Dask's distributed scheduler, which is not installed: pip install")
+    assert r.stderr.count("\n") == 1
+    assert not (tmp_path / "o").exists()
+    r = subprocess.run([sys.executable, "-c", "import sys, prpr_nlp; print(callable(prpr_nlp.sweep), "
+                        "[m for m in ('dask', 'distributed', 'matplotlib') if m in sys.modules])"],
+                       env=env(), capture_output=True, text=True, timeout=120)
+    assert r.stdout.strip() == "True []", r.stderr
+
+
+# --- a real scheduler and two workers -----------------------------------------------------------
+
+
+@pytest.fixture
+def dask_processes():
+    """``dask scheduler`` and two ``dask worker`` processes on 127.0.0.1 (a random free port),
+    stopped by their pids at the end, whatever happens."""
+    port = free_port()
+    address = f"tcp://127.0.0.1:{port}"
+    dask = [sys.executable, "-m", "distributed.cli.dask_scheduler"]
+    procs = []
+    try:
+        procs.append(subprocess.Popen([*dask, "--host", "127.0.0.1", "--port", str(port), "--no-dashboard"],
+                                      env=env(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        for _ in range(2):
+            procs.append(subprocess.Popen(
+                [sys.executable, "-m", "distributed.cli.dask_worker", address, "--nthreads", "1", "--no-nanny",
+                 "--no-dashboard", "--host", "127.0.0.1"],
+                env=env(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        from distributed import Client
+
+        deadline = time.time() + 60
+        with Client(address, timeout=60) as client:
+            while len(client.scheduler_info()["workers"]) < 2:
+                assert time.time() < deadline, "the two workers did not register"
+                time.sleep(0.2)
+        yield address, procs
+    finally:
+        stop(procs)
+
+
+def test_sweep_on_a_scheduler_with_a_worker_killed_equals_plain_runs(tmp_path, dask_processes):
+    address, procs = dask_processes
+    f = write_yaml(tmp_path / "s.yaml", sweep_dict())
+    out = tmp_path / "out"
+    sweep = subprocess.Popen([sys.executable, "-m", "prpr_nlp", "sweep", str(f), "--out", str(out),
+                              "--scheduler", address], env=env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                             text=True)
+    try:
+        deadline = time.time() + 120
+        while not (out / "points" / "platform_side_m=0.04" / "summary.json").is_file():
+            assert sweep.poll() is None, sweep.communicate()
+            assert time.time() < deadline
+            time.sleep(0.1)
+        victim = procs[1]
+        victim.kill()  # a worker lost mid-sweep: Dask reruns its task on the other worker
+        victim.wait(timeout=10)
+        _, err = sweep.communicate(timeout=240)
+    finally:
+        stop([sweep])
+    assert sweep.returncode == 0, err
+    assert "connected to the Dask scheduler" in err
+    table = (out / "sweep.csv").read_text().splitlines()
+    keys = [tuple(line.split(",")[:1] + line.split(",")[2:3]) for line in table[1:]]
+    assert len(keys) == len(set(keys)) == 3 * 4  # nothing lost, nothing doubled
+    assert sorted(p.name for p in (out / "points").iterdir()) == [f"platform_side_m={s}" for s in SIDES]
+    assert "failed" not in (out / "sweep.csv").read_text()
+    for point in load_sweep(f).points:
+        assert_point_equals_run(out / "points" / point.id, point.scenario)
+
+
+# --- a local cluster: resume, plot and Ctrl-C ----------------------------------------------------------
+
+
+def test_local_cluster_resume_and_plot(tmp_path):
+    f = write_yaml(tmp_path / "s.yaml", sweep_dict(vary={"manipulator.platform_side_m": [0.05, 0.06]},
+                                                   methods=["ppmp"]))
+    out = tmp_path / "out"
+    lines = []
+    first = prpr_nlp.sweep(f, out, workers=1, progress=lines.append)
+    assert len(first) == 2 and not first.interrupted
+    assert "started a local Dask cluster of 1 worker process(es); dashboard: " in lines[0]
+    assert lines[-1].startswith("[2/2] point platform_side_m=0.06: 2 of 2 cases ok")
+    spec = load_sweep(f)
+    assert_point_equals_run(out / "points" / spec.points[1].id, spec.points[1].scenario)
+    kept = out / "points" / "platform_side_m=0.05" / "summary.json"
+    stamp = kept.stat().st_mtime_ns
+    before = (out / "sweep.csv").read_text()
+    import shutil
+
+    shutil.rmtree(out / "points" / "platform_side_m=0.06")
+    lines.clear()
+    again = prpr_nlp.sweep(f, out, workers=1, resume=True, progress=lines.append)
+    assert lines[0] == "resuming: 1 of 2 points already done"
+    assert kept.stat().st_mtime_ns == stamp
+    assert len(again) == 2
+    strip = lambda text: [line.rsplit(",", 1)[0] for line in text.splitlines()]  # but the wall times
+    assert strip((out / "sweep.csv").read_text()) == strip(before)
+    # a changed sweep is refused, and nothing is touched
+    changed = write_yaml(tmp_path / "s.yaml", sweep_dict(vary={"manipulator.platform_side_m": [0.05, 0.07]},
+                                                         methods=["ppmp"]))
+    with pytest.raises(ScenarioError, match="resume: the sweep changed since this folder was written"):
+        prpr_nlp.sweep(changed, out, workers=1, resume=True)
+    assert kept.stat().st_mtime_ns == stamp
+    # plot DIR redraws the sweep's figures
+    for fig in (out / "figures").iterdir():
+        fig.unlink()
+    assert main(["plot", str(out), "--quiet"]) == 0
+    assert sorted(p.name for p in (out / "figures").iterdir()) == ["sweep_best.png", "sweep_platform_side_m.png"]
+    assert "![sweep_best](figures/sweep_best.png)" in (out / "sweep.md").read_text()
+
+
+def _children(pid: int) -> list[int]:
+    found = []
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                stat = (d / "stat").read_text()
+            except OSError:
+                continue
+            if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
+                found.append(int(d.name))
+    return found
+
+
+def _alive(pid: int) -> bool:
+    try:
+        return (Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]) != "Z"
+    except OSError:
+        return False
+
+
+def test_ctrl_c_exits_130_keeps_finished_points_and_stops_the_cluster(tmp_path):
+    f = write_yaml(tmp_path / "s.yaml", sweep_dict(vary={"manipulator.platform_side_m": [0.04, 0.05, 0.06, 0.07]},
+                                                   methods=["ppmp"]))
+    out = tmp_path / "out"
+    p = subprocess.Popen([sys.executable, "-m", "prpr_nlp", "sweep", str(f), "--out", str(out), "--workers", "1"],
+                         env=env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.time() + 120
+        while not (out / "points" / "platform_side_m=0.04").is_dir():
+            assert p.poll() is None, p.communicate()
+            assert time.time() < deadline
+            time.sleep(0.1)
+        children = _children(p.pid)
+        assert children  # the local cluster's worker process(es)
+        p.send_signal(signal.SIGINT)
+        _, err = p.communicate(timeout=60)
+    finally:
+        stop([p])
+    assert p.returncode == 130, err
+    assert "interrupted: " in err and "rerun with --resume" in err
+    done = sorted(d.name for d in (out / "points").iterdir())
+    assert "platform_side_m=0.04" in done and len(done) < 4  # finished points kept, no temporary folder left
+    rows = (out / "sweep.csv").read_text().splitlines()[1:]
+    assert len(rows) == 2 * len(done)
+    deadline = time.time() + 20
+    while any(_alive(c) for c in children):
+        assert time.time() < deadline, "the local cluster's workers outlived the sweep"
+        time.sleep(0.2)
