@@ -65,9 +65,17 @@ def dask_client(scheduler, workers, say):
     cluster = client = None
     try:
         if scheduler is None:
+            import dask
+
             n = workers or os.cpu_count() or 1
-            cluster = distributed.LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                               dashboard_address=":0")
+            # As run --jobs's workers: the user's environment (Dask's nanny would set MALLOC_TRIM_THRESHOLD_ and
+            # OMP/MKL/OPENBLAS_NUM_THREADS; prpr_nlp limits IPOPT's BLAS itself), and no statistical profiler
+            # (it samples every worker thread each 10 ms, for a dashboard page). Measured: the cases of
+            # configs/sweep_quick.yaml run about 10 % slower in Dask's workers with both (benchmarks/sweep.py).
+            with dask.config.set({"distributed.worker.profile.enabled": False,
+                                  "distributed.nanny.pre-spawn-environ": {}}):
+                cluster = distributed.LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                                                   dashboard_address=":0")
             client = distributed.Client(cluster)
             say(f"started a local Dask cluster of {n} worker process(es); dashboard: {cluster.dashboard_link}")
             share = max(1, (os.cpu_count() or 1) // n)
