@@ -328,3 +328,27 @@ def test_ctrl_c_exits_130_keeps_finished_points_and_stops_the_cluster(tmp_path):
     while any(_alive(c) for c in children):
         assert time.time() < deadline, "the local cluster's workers outlived the sweep"
         time.sleep(0.2)
+
+
+def test_a_failing_task_is_recorded_and_the_sweep_goes_on(tmp_path):
+    from dataclasses import replace
+
+    from prpr_nlp.io.scenario import CaseSpec
+    from prpr_nlp.sweep.spec import Point, SweepSpec
+
+    spec = load_sweep(sweep_dict(vary={"manipulator.platform_side_m": [0.05]}, methods=["ppmp"]))
+    good = spec.points[0].scenario.cases[0]
+    bad = CaseSpec("no_such_method", good.manipulator, "no-such-method", good.fixed, good.initial, None)
+    point = replace(spec.points[0], scenario=replace(spec.points[0].scenario, cases=(bad, good)))
+    broken = SweepSpec(name="broken", keys=spec.keys, mode=spec.mode, points=(point,), hash="x")
+    assert isinstance(point, Point)
+    lines = []
+    res = prpr_nlp.sweep(broken, tmp_path / "out", workers=1, progress=lines.append)
+    cases = res.points[point.id].cases
+    assert cases[0].status.startswith("failed: ") and cases[0].kind is prpr_nlp.Status.FAILED
+    assert cases[1].ok
+    assert any(line.startswith("warning: point platform_side_m=0.05, case no_such_method: failed: ")
+               for line in lines)
+    on_disk = prpr_nlp.load_results(tmp_path / "out" / "points" / point.id)
+    assert [c.status for c in on_disk] == [c.status for c in cases]
+    assert "failed: " in (tmp_path / "out" / "sweep.csv").read_text()
