@@ -70,8 +70,8 @@ def dask_client(scheduler, workers, say):
             n = workers or os.cpu_count() or 1
             # As run --jobs's workers: the user's environment (Dask's nanny would set MALLOC_TRIM_THRESHOLD_ and
             # OMP/MKL/OPENBLAS_NUM_THREADS; prpr_nlp limits IPOPT's BLAS itself), and no statistical profiler
-            # (it samples every worker thread each 10 ms, for a dashboard page). Measured: the cases of
-            # configs/sweep_quick.yaml run about 10 % slower in Dask's workers with both (benchmarks/sweep.py).
+            # (it samples every worker thread each 10 ms, for a dashboard page). The gain is not established on
+            # the shared 2-core machine it was tried on (benchmarks/results/sweep.md); the point is to match run.
             with dask.config.set({"distributed.worker.profile.enabled": False,
                                   "distributed.nanny.pre-spawn-environ": {}}):
                 cluster = distributed.LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
