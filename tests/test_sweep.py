@@ -305,7 +305,7 @@ def test_ctrl_c_exits_130_keeps_finished_points_and_stops_the_cluster(tmp_path):
                                                    methods=["ppmp"]))
     out = tmp_path / "out"
     p = subprocess.Popen([sys.executable, "-m", "prpr_nlp", "sweep", str(f), "--out", str(out), "--workers", "1"],
-                         env=env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                         env=env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
     try:
         deadline = time.time() + 120
         while not (out / "points" / "platform_side_m=0.04").is_dir():
@@ -314,12 +314,13 @@ def test_ctrl_c_exits_130_keeps_finished_points_and_stops_the_cluster(tmp_path):
             time.sleep(0.1)
         children = _children(p.pid)
         assert children  # the local cluster's worker process(es)
-        p.send_signal(signal.SIGINT)
+        os.killpg(p.pid, signal.SIGINT)  # as Ctrl-C in a terminal: the sweep and its cluster's workers
         _, err = p.communicate(timeout=60)
     finally:
         stop([p])
     assert p.returncode == 130, err
     assert "interrupted: " in err and "rerun with --resume" in err
+    assert "Traceback" not in err and "WARNING" not in err, err  # the workers leave Ctrl-C to the sweep
     done = sorted(d.name for d in (out / "points").iterdir())
     assert "platform_side_m=0.04" in done and len(done) < 4  # finished points kept, no temporary folder left
     rows = (out / "sweep.csv").read_text().splitlines()[1:]

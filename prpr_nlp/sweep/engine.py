@@ -17,9 +17,12 @@ from __future__ import annotations
 
 from contextlib import contextmanager
 import json
+import logging
 import os
 from pathlib import Path
 import shutil
+import signal
+import threading
 import time
 import uuid
 
@@ -58,6 +61,21 @@ def distributed_module():
 
 
 @contextmanager
+def _workers_ignore_ctrl_c():
+    """Processes started inside inherit SIGINT ignored. Ctrl-C in a terminal reaches the whole process
+    group: the sweep handles it (cancels, keeps what finished, closes the cluster); the local workers
+    should not each die with a traceback of their own."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+@contextmanager
 def dask_client(scheduler, workers, say):
     """``(client, threads per task)``: a local cluster started here, or a running scheduler's.
     The client, and the cluster if one was started, are closed on the way out, whatever happens."""
@@ -73,9 +91,9 @@ def dask_client(scheduler, workers, say):
             # (it samples every worker thread each 10 ms, for a dashboard page). The gain is not established on
             # the shared 2-core machine it was tried on (benchmarks/results/sweep.md); the point is to match run.
             with dask.config.set({"distributed.worker.profile.enabled": False,
-                                  "distributed.nanny.pre-spawn-environ": {}}):
+                                  "distributed.nanny.pre-spawn-environ": {}}), _workers_ignore_ctrl_c():
                 cluster = distributed.LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                                   dashboard_address=":0")
+                                                   dashboard_address=":0", silence_logs=logging.ERROR)
             client = distributed.Client(cluster)
             say(f"started a local Dask cluster of {n} worker process(es); dashboard: {cluster.dashboard_link}")
             share = max(1, (os.cpu_count() or 1) // n)
