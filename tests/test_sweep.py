@@ -162,6 +162,18 @@ def test_bad_options(tmp_path, capsys):
         prpr_nlp.sweep(sweep_dict(), tmp_path / "o", scheduler="tcp://127.0.0.1:1", workers=2)
 
 
+def test_a_scheduler_out_of_reach_is_one_line_and_writes_nothing(tmp_path, capsys, monkeypatch):
+    from prpr_nlp.sweep import engine
+
+    monkeypatch.setattr(engine, "CONNECT_TIMEOUT_S", 2)
+    f = write_yaml(tmp_path / "s.yaml", sweep_dict())
+    address = f"tcp://127.0.0.1:{free_port()}"
+    assert main(["sweep", str(f), "--out", str(tmp_path / "o"), "--scheduler", address, "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: --scheduler: cannot connect to the Dask scheduler") and err.count("\n") == 1, err
+    assert not (tmp_path / "o").exists()
+
+
 def test_without_dask_one_line_and_import_prpr_nlp_loads_no_dask(tmp_path):
     f = write_yaml(tmp_path / "s.yaml", sweep_dict())
     code = ("import sys; sys.modules['distributed'] = None; sys.modules['dask'] = None\n"

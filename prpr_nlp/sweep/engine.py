@@ -256,23 +256,29 @@ def sweep(source, out, scheduler=None, workers=None, resume=False, progress=None
     distributed_module()
     say = progress or (lambda text: None)
     done = finished_points(out, spec) if resume else {}
-    out.mkdir(parents=True, exist_ok=True)
-    write_manifest(out, spec)
     result = SweepResult(spec=spec, out=out, points=dict(done))
     if done:
         say(f"resuming: {len(done)} of {len(spec.points)} points already done")
     todo = [p for p in spec.points if p.id not in done]
+    started = False
     with interrupt.handling_signals():
         try:
             if todo:
                 with dask_client(scheduler, workers, say) as (client, share):
+                    out.mkdir(parents=True, exist_ok=True)  # only now: a scheduler out of reach writes nothing
+                    write_manifest(out, spec)
+                    started = True
                     _run_points(client, share, todo, out, result, say)
         except BaseException:  # the interruption may surface as another type: see prpr_nlp.interrupt
             if not interrupt.requested():
                 raise
             result.interrupted = True
-            write_tables(out, spec, result.points)
+            if started:
+                write_tables(out, spec, result.points)
             raise SweepInterrupted(result) from None
+    if not started:
+        out.mkdir(parents=True, exist_ok=True)
+        write_manifest(out, spec)
     write_tables(out, spec, result.points)
     from .plots import plot_sweep
 
