@@ -65,6 +65,9 @@ def _parser() -> argparse.ArgumentParser:
     q.add_argument("--quiet", action="store_true", help="no progress on stderr")
     sub.add_parser("configs", help="print the folder of the bundled scenario files",
                    description="Print the folder of the bundled scenarios (spiral.yaml, quickstart.yaml ...).")
+    from .sweep.cli import add_parser as add_sweep_parser  # the sweep subcommand (prpr_nlp/sweep/cli.py)
+
+    add_sweep_parser(sub)
     return p
 
 
@@ -145,6 +148,11 @@ def _draw(out, fmt, cases, poses, quiet) -> None:
     import matplotlib
 
     matplotlib.use("Agg")  # the command line draws to files only
+    if (Path(out) / "sweep.json").is_file():  # a sweep folder has figures of its own
+        from .sweep.plots import replot
+
+        replot(out, fmt, lambda text: _say(quiet, text))
+        return
     from . import interrupt
     from .exceptions import ResultsError
     from .reporting.plots import plot_results
@@ -198,11 +206,13 @@ def main(argv=None) -> int:
     args = _parser().parse_args(argv)
     from . import interrupt
     from .exceptions import PrprError, ScenarioError
+    from .sweep.cli import cmd_sweep
 
     try:
         with interrupt.handling_signals():  # one handler for the whole command: a signal anywhere is exit 130
             try:
-                return {"run": cmd_run, "plot": cmd_plot, "configs": cmd_configs}[args.command](args)
+                return {"run": cmd_run, "plot": cmd_plot, "configs": cmd_configs,
+                        "sweep": cmd_sweep}[args.command](args)
             except KeyboardInterrupt as stop:
                 if not interrupt.requested():
                     raise
