@@ -45,6 +45,9 @@ def render() -> str:
     for name in FUNCTIONS:
         f = getattr(prpr_nlp, name)
         lines += [f"### `prpr_nlp.{name}{inspect.signature(f)}`", "", "```text", _doc(f), "```", ""]
+    from prpr_nlp.sweep.engine import sweep  # prpr_nlp.sweep(...) calls it; the engine loads Dask on use only
+
+    lines += [f"### `prpr_nlp.sweep{inspect.signature(sweep)}`", "", "```text", _doc(sweep), "```", ""]
     lines += ["## Classes", ""]
     for name in CLASSES:
         cls = getattr(prpr_nlp, name)

@@ -8,7 +8,8 @@ from conftest import ROOT
 
 PKG = ROOT / "prpr_nlp"
 #: Each layer may import itself and the layers after it, never one before it.
-LAYERS = ["cli", "api", "runner", "reporting", "io", "methods", "evaluation", "model", "interrupt", "exceptions"]
+LAYERS = ["cli", "sweep", "api", "runner", "reporting", "io", "methods", "evaluation", "model", "interrupt",
+          "exceptions"]
 
 
 def _modules():
