@@ -14,7 +14,7 @@ from . import interrupt
 from .evaluation.case_result import CaseResult
 from .evaluation.run_result import RunResult
 from .exceptions import PrprError, ScenarioError
-from .io import folder
+from .io import folder, output_folder, yaml_file
 from .io import scenario as scenario_io
 from .io.files import write_case_csv, write_summary
 from .io.scenario import Scenario
@@ -92,7 +92,7 @@ def load_scenario(source, **overrides) -> Scenario:
     elif isinstance(source, dict):
         raw, base_dir = copy.deepcopy(source), "."
     else:
-        raw, base_dir = scenario_io.read_yaml(source), Path(source).parent
+        raw, base_dir = yaml_file.read_yaml(source), Path(source).parent
     if overrides:
         if not isinstance(raw, dict):
             raise ScenarioError("scenario", "must be a mapping of sections", raw)
@@ -234,17 +234,17 @@ def run(scenario: Scenario, out=None, methods=None, jobs: int = 1, progress=None
     check_size(scenario, max_poses)
     out = None if out is None else Path(out)
     if out is not None:
-        folder.check_writable(out, option)
+        output_folder.check_writable(out, option)
         if resume and not (out / "summary.json").is_file():
             raise ScenarioError("resume", "no readable summary.json in the results folder", str(out))
     with interrupt.handling_signals():
-        lock = None if out is None else folder.FolderLock(out, option)
+        lock = None if out is None else output_folder.FolderLock(out, option)
         doc: dict = {}
         try:
             if lock is not None:
                 lock.acquire()
                 try:
-                    doc = folder.prepare(out, scenario, resume=resume, force=force, option=option)
+                    doc = output_folder.prepare(out, scenario, resume=resume, force=force, option=option)
                 except BaseException:
                     lock.release(remove_created=True)
                     lock = None
@@ -275,7 +275,7 @@ def _run_locked(scenario, out, cases, jobs, progress, resume, doc) -> RunResult:
 
     if out is not None and resume:
         with interrupt.shielded():  # the folder holds what its summary lists, and only that, from the start
-            folder.tidy(out, {r.steps_csv for r in done.values() if r.steps_csv})
+            output_folder.tidy(out, {r.steps_csv for r in done.values() if r.steps_csv})
             write_summary(out, scenario, now().cases)
     if done and progress is not None:
         progress(None, (len(listed) - len(todo), len(listed)))

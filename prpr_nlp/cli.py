@@ -128,7 +128,7 @@ def _plot(out, fmt, cases, poses, quiet) -> None:
 
     lock = None
     if Path(out).is_dir():  # a run writing into the folder would remove the figures drawn meanwhile
-        from .io.folder import FolderLock
+        from .io.output_folder import FolderLock
 
         lock = FolderLock(Path(out), "dir")
         try:

@@ -349,7 +349,8 @@ def test_a_folder_with_other_files_is_refused(tmp_path):
 
 def test_a_folder_in_use_is_refused(tmp_path):
     """Issue 15 #4: two runs at once into one folder: the second refuses, one line, exit 2."""
-    from prpr_nlp.io.folder import LOCK_NAME, FolderLock
+    from prpr_nlp.io.folder import LOCK_NAME
+    from prpr_nlp.io.output_folder import FolderLock
 
     scenario = write_yaml(tmp_path / "s.yaml", spiral_dict(41, cases=EVALUATE))
     out = tmp_path / "out"
@@ -640,7 +641,7 @@ def test_results_contract_names_every_field_column_status_and_limit():
     from prpr_nlp.evaluation.case_result import SUMMARY_FIELDS, Status
     from prpr_nlp.evaluation.metrics import CSV_COLUMNS
     from prpr_nlp.exceptions import MAX_QUOTED
-    from prpr_nlp.io import scenario as scenario_io
+    from prpr_nlp.io import yaml_file
     from prpr_nlp.model import trajectory
 
     doc = (ROOT / "docs" / "results.md").read_text()
@@ -652,8 +653,8 @@ def test_results_contract_names_every_field_column_status_and_limit():
     for kind in Status:
         assert f"| `{kind.name}` |" in doc
     assert f"{api.MAX_POSES:,} per trajectory" in doc
-    assert scenario_io.MAX_SCENARIO_BYTES == 1024 * 1024 and "at most 1 MiB" in doc
-    assert f"at most {scenario_io.MAX_YAML_NODES:,} values" in doc
+    assert yaml_file.MAX_SCENARIO_BYTES == 1024 * 1024 and "at most 1 MiB" in doc
+    assert f"at most {yaml_file.MAX_YAML_NODES:,} values" in doc
     assert trajectory.MAX_WAYPOINT_BYTES == 64 * 1024 * 1024 and "at most 64 MiB" in doc
     assert f"| {MAX_QUOTED} characters |" in doc
     assert "`inputs`" in doc and "DIR/.lock" in doc and "--force" in doc and "--max-poses" in doc
@@ -710,7 +711,7 @@ def test_plot_never_reads_outside_the_folder(tmp_path):
 
 def test_plot_into_a_folder_in_use_is_refused(tmp_path):
     """A run into the folder removes the figures at its start: plot waits for no one, it refuses."""
-    from prpr_nlp.io.folder import FolderLock
+    from prpr_nlp.io.output_folder import FolderLock
 
     _, out = _evaluate_run(tmp_path)
     lock = FolderLock(out, "out").acquire()

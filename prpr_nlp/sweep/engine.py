@@ -27,10 +27,10 @@ import time
 import uuid
 
 from .. import interrupt
-from ..evaluation.case_result import INTERRUPTED, CaseResult
+from ..evaluation.case_result import INTERRUPTED, CaseResult, Status
 from ..evaluation.run_result import RunResult
 from ..exceptions import PrprError, ResultsError, ScenarioError
-from ..io import folder
+from ..io import folder, output_folder
 from ..io.files import write_case_csv, write_summary
 from ..reporting.report import write_report
 from ..reporting.table1 import write_table1
@@ -198,6 +198,7 @@ def _run_points(client, share, todo, out: Path, result: SweepResult, say) -> Non
             except Exception as exc:  # the task raised, or Dask gave up on it (KilledWorker ...)
                 interrupt.check()
                 res = failed_case(c, exc)
+            if res.kind is Status.FAILED:  # a method that raised comes back as a failed case, too
                 say(f"warning: point {p.id}, case {c.id}: {res.status} ({res.message})")
             fut.release()
             arrived[p.id][c.id] = res
@@ -252,7 +253,7 @@ def sweep(source, out, scheduler=None, workers=None, resume=False, progress=None
     if scheduler is not None and (not isinstance(scheduler, str) or not scheduler):
         raise ScenarioError("scheduler", "must be a Dask scheduler address such as tcp://host:8786", scheduler)
     out = Path(out)
-    folder.check_writable(out, "resume" if resume else "out")
+    output_folder.check_writable(out, "resume" if resume else "out")
     distributed_module()
     say = progress or (lambda text: None)
     done = finished_points(out, spec) if resume else {}

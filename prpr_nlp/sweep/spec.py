@@ -32,6 +32,7 @@ import re
 
 from ..exceptions import ScenarioError
 from ..io import scenario as scenario_io
+from ..io import yaml_file
 from ..io.scenario import Scenario
 from ..io.schema import TOP_KEYS
 from ..methods.registry import METHODS
@@ -114,7 +115,7 @@ def _read(source):
     if isinstance(source, dict):
         return copy.deepcopy(source), Path("."), "sweep"
     try:
-        raw = scenario_io.read_yaml(source)
+        raw = yaml_file.read_yaml(source)
     except ScenarioError as exc:
         raise ScenarioError("sweep", exc.problem, exc.value) from None
     return raw, Path(source).parent, Path(source).stem
@@ -128,7 +129,7 @@ def _base(raw, sweep_dir: Path):
     if isinstance(base, str) and base:
         path = sweep_dir / base
         try:
-            content = scenario_io.read_yaml(path)
+            content = yaml_file.read_yaml(path)
         except ScenarioError as exc:
             raise ScenarioError("base", exc.problem, exc.value) from None
         if not isinstance(content, dict):
