@@ -21,7 +21,8 @@ import numpy as np
 from ..evaluation.case_result import Solution
 from ..model.combinations import fixed_tag
 from .ppmp_ipopt import Step2Ipopt
-from .ppmp_step import Step2, StepSettings
+from .ppmp_step import Step2
+from .settings import PPMPSettings, StepSettings
 from .threads import solver_threads
 
 #: A pass that fails scores this (N) in step 1's search.
@@ -29,10 +30,8 @@ INFEASIBLE_SCORE = 1e12
 
 
 def step_settings(scenario) -> StepSettings:
-    s = scenario.solver
-    return StepSettings(stroke=tuple(scenario.manipulator.stroke_m), max_speed=scenario.manipulator.max_speed_m_s,
-                        newton_iterations=s["newton_iterations"], trust_radius_m=s["trust_radius_m"],
-                        guard_margin=s["guard_margin"])
+    """Step 2's settings of a scenario (:class:`~prpr_nlp.methods.settings.StepSettings`)."""
+    return PPMPSettings.of(scenario).step
 
 
 class Step2Cache:
@@ -49,11 +48,12 @@ class Step2Cache:
         return self._solvers[key]
 
     def get(self, model, fixed, scenario):
-        kind = scenario.solver["step2"]
-        key = (id(model), tuple(fixed), kind, step_settings(scenario))
+        """The step 2 of a combination that the scenario's ``solver.step2`` chooses."""
+        p = PPMPSettings.of(scenario)
+        key = (id(model), tuple(fixed), p.step2, p.step)
         if key not in self._solvers:
-            cls = Step2 if kind == "newton" else Step2Ipopt
-            self._solvers[key] = cls(model, fixed, step_settings(scenario))
+            cls = Step2 if p.step2 == "newton" else Step2Ipopt
+            self._solvers[key] = cls(model, fixed, p.step)
         return self._solvers[key]
 
 
@@ -148,24 +148,24 @@ def step1_initial(solver, model, tr, F, scenario, case, keep_sign: bool, stats: 
     pass's largest force. Candidates: the box's corners and centre, the start of [16]
     (so that step 1 is never worse than the method it improves on), and a seeded
     Latin hypercube; then compass searches from the best few."""
-    s = scenario.solver
-    lo, hi = scenario.manipulator.stroke_m
-    threads = solver_threads(s)
+    p = PPMPSettings.of(scenario)
+    lo, hi = p.step.stroke
+    threads = solver_threads(p.threads)
     # Seeded from the scenario and the case id, so that every case is reproducible alone.
-    rng = np.random.default_rng([s["seed"], *map(ord, case.id)])
+    rng = np.random.default_rng([p.seed, *map(ord, case.id)])
     corners = np.array(np.meshgrid(*[[lo, hi]] * 3, indexing="ij")).reshape(3, -1).T
     starts = np.vstack([corners, [[(lo + hi) / 2] * 3], initial_pose_start(model, tr, F, scenario, {}),
-                        latin_hypercube(rng, s["multistart_points"], lo, hi)])
+                        latin_hypercube(rng, p.multistart_points, lo, hi)])
     fun = lambda X: batch_max_force(solver, model, tr, F, X, keep_sign, threads)
     t0 = time.perf_counter()
     scores = fun(starts)
     evals = len(starts)
     best = int(np.argmin(scores))
     best_x, best_f = starts[best], float(scores[best])
-    for i in np.argsort(scores, kind="stable")[: s["local_searches"]]:
+    for i in np.argsort(scores, kind="stable")[: p.local_searches]:
         if scores[i] >= INFEASIBLE_SCORE:
             break
-        x, f, n = pattern_search(fun, starts[i], scores[i], lo, hi, s["local_evaluations"], step=0.02)
+        x, f, n = pattern_search(fun, starts[i], scores[i], lo, hi, p.local_evaluations, step=0.02)
         evals += n
         if f < best_f:
             best_x, best_f = x, f
@@ -182,10 +182,10 @@ def initial_pose_start(model, tr, F, scenario, stats: dict) -> np.ndarray:
     A global search by a deterministic grid of local solves: the pose-0 problem is
     the step-2 pose problem with no previous pose (a speed limit that never binds).
     """
-    settings = step_settings(scenario)
-    pose0 = CACHE.newton(model, (), settings)
-    lo, hi = settings.stroke
-    g = np.linspace(lo, hi, scenario.solver["initial_pose_grid"])
+    p = PPMPSettings.of(scenario)
+    pose0 = CACHE.newton(model, (), p.step)
+    lo, hi = p.step.stroke
+    g = np.linspace(lo, hi, p.initial_pose_grid)
     starts = np.array(np.meshgrid(g, g, g, indexing="ij")).reshape(3, -1).T
     n = starts.shape[0]
     rho2 = model.evaluate(np.repeat(tr.P[:1], n, 0), np.repeat(tr.phi[:1], n), starts, np.repeat(F[:1], n, 0))[
@@ -206,9 +206,10 @@ def initial_pose_start(model, tr, F, scenario, stats: dict) -> np.ndarray:
 
 def run_ppmp(scenario, case, model, tr, F) -> Solution:
     """Methods ``ppmp`` (step 1 then step 2, or a given start) and ``ppmp-initial-pose``."""
+    settings = PPMPSettings.of(scenario)
     solver = CACHE.get(model, case.fixed, scenario)
     keep_sign = case.singularity_guard
-    stats = {"dokr": 3 - len(case.fixed), "combination": fixed_tag(case.fixed), "step2": scenario.solver["step2"]}
+    stats = {"dokr": 3 - len(case.fixed), "combination": fixed_tag(case.fixed), "step2": settings.step2}
     if case.method == "ppmp-initial-pose":
         rho1_0 = initial_pose_start(model, tr, F, scenario, stats)
     elif case.initial == "given":
@@ -216,7 +217,7 @@ def run_ppmp(scenario, case, model, tr, F) -> Solution:
     else:
         rho1_0 = step1_initial(solver, model, tr, F, scenario, case, keep_sign, stats)
     sol = pass_solution(solver, model, tr, F, rho1_0, keep_sign, stats)
-    return guard_checked(sol, model, tr, F, scenario.solver["guard_margin"]) if keep_sign else sol
+    return guard_checked(sol, model, tr, F, settings.step.guard_margin) if keep_sign else sol
 
 
 def guard_checked(sol: Solution, model, tr, F, margin: float) -> Solution:

@@ -23,13 +23,12 @@ same pose problem with IPOPT as a reference.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import casadi as ca
 import numpy as np
 
 from ..model import Model
 from ..model.combinations import free_indices
+from .settings import StepSettings
 
 #: Backtracking steps of the line search: alpha = 1, 1/2, ..., 2**-(LINE_SEARCH-1).
 LINE_SEARCH = 20
@@ -37,16 +36,6 @@ LINE_SEARCH = 20
 CONVERGED_M = 1e-8
 #: ... or when the relative Newton decrement |g.d| / (1 + f) is below this.
 DECREMENT_TOL = 1e-13
-
-
-@dataclass(frozen=True)
-class StepSettings:
-    stroke: tuple[float, float]
-    max_speed: float
-    newton_iterations: int = 40
-    trust_radius_m: float = 2e-3  # first step's cap (infinity norm) at every pose
-    guard_margin: float = 0.0  # |det(J2)| margin of the singularity guard
-    guard_weight: float = 1e12  # weight of its exterior quadratic penalty
 
 
 def pose_objective(model: Model, fixed, settings: StepSettings):

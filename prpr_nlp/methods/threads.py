@@ -22,10 +22,12 @@ def grant(threads: int | None) -> None:
     _granted = threads
 
 
-def solver_threads(settings: dict) -> int:
+def solver_threads(setting) -> int:
     """Threads for a method's parallel evaluations: the scenario's ``solver.threads``
-    (0: automatic), else the share the runner granted, else every core."""
-    return settings["threads"] or _granted or (os.cpu_count() or 1)
+    (0: automatic; given as the number or as the solver settings' mapping), else the share
+    the runner granted, else every core."""
+    n = setting["threads"] if isinstance(setting, dict) else setting
+    return n or _granted or (os.cpu_count() or 1)
 
 
 _blas_limited = False
