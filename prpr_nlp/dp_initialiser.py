@@ -48,6 +48,43 @@ def cost_function(model: Model, stroke) -> ca.Function:
     return ca.Function("dp_cost", [rho1, P, phi, F], [ca.if_else(ok, c, ca.inf), ex["det_J2"]])
 
 
+def leg_columns(model: Model, tr, F, g: np.ndarray):
+    """Per pose and grid value, what leg i contributes with ``rho_i1`` at that value, from
+    the model: column i of ``J2^T`` (N, n_g, 3, 3: ``[k, x, :, i]``), ``a_i = n_i1 . n_i2``
+    and ``rho_i2`` (N, n_g, 3). Leg i depends on ``rho_i1`` alone."""
+    N, n_g = tr.n_poses, g.size
+    rep = lambda X: np.repeat(X, n_g, axis=0)
+    ev = model.evaluate(rep(tr.P), rep(tr.phi), np.tile(g[:, None], (N, 3)), rep(F))
+    return (ev["J2T"].reshape(N, n_g, 3, 3), ev["a_diag"].reshape(N, n_g, 3), ev["rho2"].reshape(N, n_g, 3))
+
+
+def grid_costs(cols, a, rho2, F, stroke):
+    """The largest |tau| and det(J2) of one pose at every grid point ``(x1, x2, x3)``
+    (n_g^3 each), from the legs' columns ``c_i`` of ``J2^T`` (:func:`leg_columns`).
+
+    ``det(J2^T) = c1 . (c2 x c3)`` and ``J2^T tau2 = F`` by Cramer's rule,
+    ``tau2_1 = F . (c2 x c3) / det`` and cyclically: each numerator depends on two
+    axes of the grid only, so the whole grid costs a few n_g^3 array operations
+    instead of n_g^3 model evaluations. ``|tau1_i| = |a_i| |tau2_i|`` (Eq. 4). A grid
+    point where a distal length leaves the stroke costs +inf, as in :func:`cost_function`.
+    """
+    c1, c2, c3 = cols[:, :, 0], cols[:, :, 1], cols[:, :, 2]  # (n_g, 3) each
+    x23 = np.cross(c2[:, None, :], c3[None, :, :])  # [x2, x3]
+    x31 = np.cross(c3[:, None, :], c1[None, :, :])  # [x3, x1]
+    x12 = np.cross(c1[:, None, :], c2[None, :, :])  # [x1, x2]
+    det = np.einsum("ad,bcd->abc", c1, x23)
+    sc = np.maximum(1.0, np.abs(a))  # (n_g, 3): max(|tau1_i|, |tau2_i|) / |tau2_i|
+    t1 = sc[:, 0, None, None] * np.abs(x23 @ F)[None, :, :]
+    t2 = sc[None, :, 1, None] * np.abs(x31 @ F).T[:, None, :]
+    t3 = sc[None, None, :, 2] * np.abs(x12 @ F)[:, :, None]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        c = np.maximum(np.maximum(t1, t2), t3) / np.abs(det)
+    lo, hi = stroke
+    ok = (rho2 >= lo) & (rho2 <= hi)  # (n_g, 3)
+    ok3 = ok[:, 0, None, None] & ok[None, :, 1, None] & ok[None, None, :, 2]
+    return np.where(ok3, c, np.inf), det
+
+
 def leg_directions(model: Model, tr, F, g: np.ndarray) -> np.ndarray:
     """``n_i2`` of leg i with ``rho_i1`` at each grid value, at every pose: (N, n_g, 2, 3).
     Leg i depends on ``rho_i1`` alone, so one model evaluation per (pose, grid value)."""
@@ -76,12 +113,21 @@ def transitions(n2: np.ndarray, g: np.ndarray, reach: np.ndarray, free, cos_swin
 
 
 def _min_over_moves(V: np.ndarray, axis: int, allowed: np.ndarray) -> np.ndarray:
-    """``out[.., x, ..] = min over allowed x' of V[.., x', ..]`` along one axis."""
+    """``out[.., x, ..] = min over allowed x' of V[.., x', ..]`` along one axis.
+
+    Taken offset by offset (``x' = x + d``): the allowed moves are a narrow band (the
+    velocity limit allows a cell or two per knot), so this is a few slices instead of an
+    ``n_g x n_g`` broadcast. A minimum is exact, whatever the order."""
     Vt = np.moveaxis(V, axis, 0)
     n_g = Vt.shape[0]
-    flat = Vt.reshape(n_g, -1)
-    out = np.where(allowed[:, :, None], flat[:, None, :], np.inf).min(axis=0)
-    return np.moveaxis(out.reshape(Vt.shape), 0, axis)
+    out = np.full(Vt.shape, np.inf)
+    x = np.arange(n_g)
+    for d in range(-(n_g - 1), n_g):
+        xs = x[max(0, -d): min(n_g, n_g - d)]
+        xs = xs[allowed[xs + d, xs]]
+        if xs.size:
+            out[xs] = np.minimum(out[xs], Vt[xs + d])
+    return np.moveaxis(out, 0, axis)
 
 
 def knot_poses(dt: np.ndarray, max_speed: float, cell: float) -> np.ndarray:
@@ -109,21 +155,23 @@ def knot_windows(knots: np.ndarray) -> np.ndarray:
 
 
 def dp_paths(model: Model, tr, F, fixed, stroke, max_speed: float, cell: float, margin: float,
-             threads: int = 1, max_leg_swing_deg: float = 90.0):
+             threads: int = 1, max_leg_swing_deg: float = 90.0, relax: dict | None = None):
     """The min-max path on the grid for each sign of det(J2).
 
     Returns ``{sign: (rho1 (N, 3), value)}`` for the signs (+1, -1) that have an
     allowed path: ``rho1`` at every pose (linear in time between the knots) and
     ``value`` its largest force over the knots.
+
+    With a dict ``relax``, also the problem without coupling between poses, on the same
+    grid and from the same costs: each pose's best grid point on its own, the held
+    lengths shared, ``min_h max_k min_x c_k(x, h)`` over every pose ``k``. It is filled with
+    ``{sign: (value, rho1 (N, 3))}``: the value and, at the best held lengths, each pose's
+    best grid point (ties to the first).
     """
     lo, hi = stroke
     n_g = max(2, int(round((hi - lo) / cell)) + 1)
     g = np.linspace(lo, hi, n_g)
     h = g[1] - g[0]
-    grid = np.array(np.meshgrid(g, g, g, indexing="ij")).reshape(3, -1)
-    n_s = grid.shape[1]
-    f = cost_function(model, stroke)
-    cost = f.map(n_s, "thread", threads) if threads > 1 else f.map(n_s)
     free = free_indices(fixed)
     F = np.asarray(F)
     knots = knot_poses(np.asarray(tr.dt), max_speed, h)
@@ -141,13 +189,23 @@ def dp_paths(model: Model, tr, F, fixed, stroke, max_speed: float, cell: float, 
     # is charged its largest force, at each of them (else the path between the knots
     # runs through forces the DP never saw: seen, 243 N at the knots, 285 N between)
     edges = knot_windows(knots)
+    cols, a_diag, rho2 = leg_columns(model, tr, F, g)  # every pose's legs, from the model
+    held = [i for i in range(3) if i not in free]
+    order = held + list(free)  # grid axes, held first: (held values, free values) once reshaped
+    n_h = n_g ** len(held)
+    R = {s: np.full(n_h, -np.inf) for s in V}
+    arg = {s: np.zeros((tr.n_poses, n_h), dtype=int) for s in V}
     for k in range(N):
         charge = {s: np.full(shape, -np.inf) for s in V}
         for j in range(edges[k], edges[k + 1]):
-            c, det = (np.asarray(a).reshape(shape) for a in cost(
-                grid, np.repeat(tr.P[j][:, None], n_s, 1), tr.phi[j], np.repeat(F[j][:, None], n_s, 1)))
+            c, det = grid_costs(cols[j], a_diag[j], rho2[j], F[j], stroke)
             for s in V:
-                charge[s] = np.maximum(charge[s], np.where(s * det >= margin, c, np.inf))
+                cs = np.where(s * det >= margin, c, np.inf)
+                charge[s] = np.maximum(charge[s], cs)
+                if relax is not None:
+                    flat = np.transpose(cs, order).reshape(n_h, -1)
+                    arg[s][j] = np.argmin(flat, axis=1)
+                    R[s] = np.maximum(R[s], flat[np.arange(n_h), arg[s][j]])
         for s, Vs in V.items():
             ck = charge[s]
             if k == 0:
@@ -163,6 +221,13 @@ def dp_paths(model: Model, tr, F, fixed, stroke, max_speed: float, cell: float, 
         if np.isfinite(value):
             path = g[_backtrack(Vs, allowed)]
             out[s] = (np.column_stack([np.interp(tr.t, kt.t, path[:, i]) for i in range(3)]), value)
+        if relax is not None and np.isfinite(R[s].min()):
+            hb = int(np.argmin(R[s]))
+            idx = np.zeros((tr.n_poses, 3), dtype=int)
+            idx[:, held] = np.unravel_index(hb, (n_g,) * len(held)) if held else np.zeros((0,), int)
+            if free:
+                idx[:, list(free)] = np.column_stack(np.unravel_index(arg[s][:, hb], (n_g,) * len(free)))
+            relax[s] = (float(R[s][hb]), g[idx])
     return out
 
 

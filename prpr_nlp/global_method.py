@@ -24,8 +24,8 @@ import numpy as np
 
 from . import ppmp
 from .dp_initialiser import dp_paths, within_speed_limit
-from .results import (Solution, actuator_arrays, energy, feasibility_violation, max_force, pose_table,
-                      segment_forces, singularity_crossings)
+from .results import (Solution, _forces_at, actuator_arrays, energy, feasibility_violation, max_force, pose_table,
+                      segment_forces, segment_peaks, singularity_crossings)
 from .runner import solver_threads
 from .whole_trajectory import WholeTrajectoryNLP
 
@@ -34,10 +34,24 @@ from .whole_trajectory import WholeTrajectoryNLP
 REFINE_WITHIN = 1.2
 
 
-def _check(model, tr, F, rho1, scenario, margin: float):
+#: Time spent in :func:`_check` (through the model), reset per case: the stats' ``checks_s``.
+_CHECK_TIME = [0.0]
+
+
+def _check(model, tr, F, rho1, scenario, margin: float, points=None):
     """(max force, sign of det(J2)) of a candidate, through the model: None if it breaks
     a stroke or a speed limit by more than 1e-6, or changes the sign of det(J2) at a
-    pose or at any sample of the straight segments between poses."""
+    pose or at any sample of the straight segments between poses. With ``points``
+    (segment, fraction) the force is the largest at the poses and at those points:
+    what the NLP's ``t`` bounds."""
+    t0 = time.perf_counter()
+    try:
+        return _check_timed(model, tr, F, rho1, scenario, margin, points)
+    finally:
+        _CHECK_TIME[0] += time.perf_counter() - t0
+
+
+def _check_timed(model, tr, F, rho1, scenario, margin, points):
     steps = pose_table(model, tr, F, rho1)
     if not np.all(np.isfinite(steps["det_J2"])):
         return None
@@ -49,7 +63,13 @@ def _check(model, tr, F, rho1, scenario, margin: float):
     _, det = segment_forces(model, tr, F, rho1, np.arange(tr.n_poses - 1), scenario.solver["between_step_samples"])
     if np.any(np.sign(det) != np.sign(steps["det_J2"][0])):
         return None
-    return max_force(steps), float(np.sign(steps["det_J2"][0]))
+    force = max_force(steps)
+    if points is not None and points[0].size:
+        tau_s, det_s = _forces_at(model, tr, F, rho1, points[0], points[1])
+        if not np.all(np.isfinite(tau_s)) or np.any(np.sign(det_s) != np.sign(steps["det_J2"][0])):
+            return None
+        force = max(force, float(tau_s.max()))
+    return force, float(np.sign(steps["det_J2"][0]))
 
 
 def _starts(scenario, case, model, tr, F, stats):
@@ -59,8 +79,10 @@ def _starts(scenario, case, model, tr, F, stats):
     margin = s["guard_margin"]
     t0 = time.perf_counter()
     out = []
+    relax = {} if s["lower_bound"] else None
     dp = dp_paths(model, tr, F, case.fixed, scenario.manipulator.stroke_m, scenario.manipulator.max_speed_m_s,
-                  s["dp_grid_m"], margin, threads, s["max_leg_swing_deg"])
+                  s["dp_grid_m"], margin, threads, s["max_leg_swing_deg"], relax)
+    stats["_relax"] = relax
     stats["dp_s"] = time.perf_counter() - t0
     stats["dp_N"] = {("+" if sg > 0 else "-"): v for sg, (_, v) in dp.items()}
     for sg, (rho1, _) in sorted(dp.items(), key=lambda kv: kv[1][1]):
@@ -87,11 +109,14 @@ def _starts(scenario, case, model, tr, F, stats):
     return out
 
 
+#: Smallest room stage 2 has above stage 1's max force (relative): see :func:`run_global`.
+CAP_ROOM = 1e-6
+
 #: Steps back from stage 2's solution toward stage 1's, tried in turn (see :func:`_within_cap`).
 CAP_BLENDS = (1.0, 1 - 1e-4, 1 - 1e-3, 1 - 1e-2, 0.9, 0.5)
 
 
-def _within_cap(model, tr, F, rho_1, rho_2, scenario, margin: float, cap: float):
+def _within_cap(model, tr, F, rho_1, rho_2, scenario, margin: float, cap: float, points=None):
     """The first of ``rho_1 + lam (rho_2 - rho_1)``, lam in :data:`CAP_BLENDS`, that passes
     :func:`_check` with its max force within ``cap``, its check and lam; ``(None, None, None)`` if none.
 
@@ -103,7 +128,7 @@ def _within_cap(model, tr, F, rho_1, rho_2, scenario, margin: float, cap: float)
     """
     for lam in CAP_BLENDS:
         r = rho_1 + lam * (rho_2 - rho_1)
-        res = _check(model, tr, F, r, scenario, margin)
+        res = _check(model, tr, F, r, scenario, margin, points)
         if res and res[0] <= cap:
             return r, res, lam
     return None, None, None
@@ -129,19 +154,95 @@ def _stage2_objective(model, tr, F, rho1, kind: str) -> float:
     return float(np.sum(tau ** 2) / tau.shape[0])
 
 
+def _lower_bound(scenario, case, model, tr, F, relax, stats):
+    """The problem without coupling between poses (no velocity limits, no leg-swing limit;
+    each pose's best on its own, the held lengths shared, one sign of det(J2) kept at
+    every pose), at the poses only: its value is at most the NLP's, whatever
+    ``segment_points``. Its grid value (the DP's grid, from the DP's own costs) is
+    refined by IPOPT from the grid's best points, per sign; the bound is the smaller
+    of the two signs' values, each the smaller of its grid value and its refined, checked one.
+    A local refinement of a grid value: not a certificate (see docs/whole_trajectory_evidence.md)."""
+    t0 = time.perf_counter()
+    s = scenario.solver
+    margin = s["guard_margin"]
+    lo, hi = scenario.manipulator.stroke_m
+    per_sign = {}
+    for sg, (grid_value, rho1) in sorted(relax.items()):
+        nlp = WholeTrajectoryNLP(model, case.fixed, tr, F, (lo, hi), scenario.manipulator.max_speed_m_s, margin,
+                                 "condensed", "none", {"ipopt.max_iter": s["ipopt_max_iter"],
+                                                       "ipopt.max_wall_time": s["ipopt_max_wall_s"]},
+                                 coupled=False)
+        r, _, st = nlp.solve(rho1, sg, stage=0, warm=True)
+        steps = pose_table(model, tr, F, r)
+        ok = (np.all(np.isfinite(steps["det_J2"])) and np.all(sg * steps["det_J2"] >= margin * (1 - 1e-6))
+              and feasibility_violation(steps, tr, (lo, hi), np.inf, model.manipulator) is None)
+        refined = max_force(steps) if ok else None
+        per_sign["+" if sg > 0 else "-"] = {"grid_N": grid_value, "refined_N": refined, "ipopt": st["return_status"],
+                                            "iterations": st["iterations"]}
+        per_sign["+" if sg > 0 else "-"]["N"] = min(grid_value, refined if refined is not None else np.inf)
+    bound = min((v["N"] for v in per_sign.values()), default=None)
+    stats["lower_bound"] = {"grid_m": s["dp_grid_m"], "signs": per_sign, "s": time.perf_counter() - t0}
+    return bound
+
+
+def _build(scenario, case, model, tr, F, extra=None) -> WholeTrajectoryNLP:
+    s = scenario.solver
+    return WholeTrajectoryNLP(model, case.fixed, tr, F, scenario.manipulator.stroke_m,
+                              scenario.manipulator.max_speed_m_s, s["guard_margin"], s["formulation"],
+                              s["second_stage"],
+                              {"ipopt.max_iter": s["ipopt_max_iter"], "ipopt.max_wall_time": s["ipopt_max_wall_s"]},
+                              s["max_leg_swing_deg"], s["segment_points"], extra)
+
+
+def _points(nlp):
+    return nlp.segment_k, nlp.segment_u
+
+
+def _refine(scenario, case, model, tr, F, nlp, force, label, rho1, sg, stats):
+    """Mesh refinement: while some segment's between-pose force (as
+    :func:`~prpr_nlp.results.max_force_between_steps` finds it) exceeds ``t`` by more
+    than ``segment_tol``, add a point at the peak of each such segment and solve again,
+    warm, from the last solution. Returns the last NLP and its verified solution."""
+    s = scenario.solver
+    margin = s["guard_margin"]
+    passes, extra = [], (np.zeros(0, int), np.zeros(0))
+    for _ in range(s["segment_refine"]):
+        t0 = time.perf_counter()
+        peak, u, _ = segment_peaks(model, tr, F, rho1, s["between_step_samples"])
+        _CHECK_TIME[0] += time.perf_counter() - t0
+        bad = np.flatnonzero(peak > force * (1 + s["segment_tol"]))
+        entry = {"t_N": force, "between_N": float(peak.max()), "segments_above": int(bad.size)}
+        passes.append(entry)
+        if not bad.size:
+            break
+        extra = (np.concatenate([extra[0], bad]), np.concatenate([extra[1], u[bad]]))
+        build0 = nlp.build_s
+        nlp2 = _build(scenario, case, model, tr, F, extra)
+        r, _, st = nlp2.solve(rho1, sg, stage=0, warm=True)
+        res = _check(model, tr, F, r, scenario, margin, _points(nlp2))
+        entry.update(ipopt=st["return_status"], iterations=st["iterations"], solve_s=st["solve_s"],
+                     build_s=nlp2.build_s, points=nlp2.n_segment_points, result_N=None if res is None else res[0])
+        stats["build_s"] = stats.get("build_s", build0) + nlp2.build_s
+        stats["stage1_solve_s"] += st["solve_s"]
+        if res is None or not st["success"]:
+            break  # keep the last verified solution (its NLP has fewer points)
+        nlp, force, label, rho1, sg = nlp2, res[0], f"refined[{label}]", r, res[1]
+    stats["segment_refine"] = passes
+    return nlp, force, label, rho1, sg
+
+
 def run_global(scenario, case, model, tr, F) -> Solution:
     s = scenario.solver
     margin = s["guard_margin"]
+    _CHECK_TIME[0] = 0.0
     stats = {"dokr": 3 - len(case.fixed), "formulation": s["formulation"]}
     starts = _starts(scenario, case, model, tr, F, stats)
-    nlp = WholeTrajectoryNLP(model, case.fixed, tr, F, scenario.manipulator.stroke_m,
-                             scenario.manipulator.max_speed_m_s, margin, s["formulation"], s["second_stage"],
-                             {"ipopt.max_iter": s["ipopt_max_iter"], "ipopt.max_wall_time": s["ipopt_max_wall_s"]},
-                             s["max_leg_swing_deg"])
+    nlp = _build(scenario, case, model, tr, F)
+    pts = _points(nlp)
     # Every feasible, consistent start is a candidate; the best few are refined by IPOPT.
     scored, candidates = [], []
     for label, rho1, sg in starts:
-        chk = _check(model, tr, F, rho1, scenario, margin)
+        chk = _check(model, tr, F, rho1, scenario, margin, pts)
         if chk:
             candidates.append((chk[0], label, rho1, chk[1]))
         # rank by the start's own largest force, feasible or not: the DP's grid path is
@@ -153,6 +254,7 @@ def run_global(scenario, case, model, tr, F) -> Solution:
     scored.sort(key=lambda r: r[:2])
     scored = [(sc_, label, rho1, sg) for sc_, _, label, rho1, sg in scored]
     tried, any_success = [], False
+    stats["stage1_solve_s"] = 0.0
     best_score = scored[0][0] if scored else np.inf
     for score, label, rho1, sg in scored[: s["global_refine"]]:
         if score > REFINE_WITHIN * best_score:
@@ -160,38 +262,56 @@ def run_global(scenario, case, model, tr, F) -> Solution:
         if any_success and candidates and score >= min(c[0] for c in candidates) - 1e-9:
             break  # no better than a verified solution already in hand (a solve from it cost 140 s once)
         r, _, st = nlp.solve(rho1, sg, stage=0, warm=True)
-        res = _check(model, tr, F, r, scenario, margin)
+        res = _check(model, tr, F, r, scenario, margin, pts)
         any_success |= st["success"]
+        stats["stage1_solve_s"] += st["solve_s"]
         tried.append({"start": label, "start_N": score, "ipopt": st["return_status"],
                       "iterations": st["iterations"], "solve_s": st["solve_s"],
                       "result_N": None if res is None else res[0]})
         if res:
             candidates.append((res[0], f"ipopt[{label}]", r, res[1]))
-    stats.update(build_s=nlp.build_s, starts=tried, n_variables=nlp.n_w, n_constraints=nlp.n_g)
+    stats.update(build_s=nlp.build_s, starts=tried, n_variables=nlp.n_w, n_constraints=nlp.n_g,
+                 segment_points=nlp.n_segment_points)
     if not candidates:
         last = tried[-1]["ipopt"] if tried else "no start"
+        stats.pop("_relax", None)
+        stats["checks_s"] = _CHECK_TIME[0]
         return Solution(rho1=np.zeros((0, 3)), status=f"failed: IPOPT {last}",
                         message="no feasible, singularity-consistent start or IPOPT solution", stats=stats)
     force, label, rho1, sg = min(candidates, key=lambda c: c[0])
+    status = "ok" if any_success else _unsuccessful(tried[-1]["ipopt"] if tried else "not run")
+    # ... and never above the best feasible, consistent start: the result is no worse than it
+    best_start = min((c[0] for c in candidates if not c[1].startswith("ipopt[")), default=np.inf)
+    if s["segment_points"] and s["segment_refine"]:
+        n0 = nlp.n_segment_points
+        nlp, force, label, rho1, sg = _refine(scenario, case, model, tr, F, nlp, force, label, rho1, sg, stats)
+        if nlp.n_segment_points != n0:  # the starts measured at the refined NLP's points
+            best_start = min((c[0] for c in (_check(model, tr, F, c[2], scenario, margin, _points(nlp))
+                                             for c in candidates if not c[1].startswith("ipopt[")) if c),
+                             default=np.inf)
+            stats["segment_points"] = nlp.n_segment_points
     stats.update(stage1_N=force, stage1_from=label, det_sign=int(sg),
                  stage1_energy_J=energy(pose_table(model, tr, F, rho1)))
-    status = "ok" if any_success else _unsuccessful(tried[-1]["ipopt"] if tried else "not run")
     message = f"best of {len(tried)} IPOPT solves and {len(starts)} starts: {label}" + (
         "" if any_success else " (best feasible solution kept: IPOPT converged from no start)")
     if s["second_stage"] != "none":
         # Stage 2 refines a verified optimum within an iteration budget: its last iterate
         # is kept if it passes the same checks and keeps the force within the cap, and a
         # stage 2 that IPOPT did not solve shows in the status (the solution is still verified).
-        # ... and never above the best feasible, consistent start: the result is no worse than it
-        best_start = min((c[0] for c in candidates if not c[1].startswith("ipopt[")), default=np.inf)
-        cap = min(force * (1 + s["force_slack"]), max(force, best_start))
+        # at least CAP_ROOM above stage 1: a cap equal to the min-max optimum leaves the
+        # feasible set no interior, and IPOPT's barrier then fails (negated seed wrench,
+        # 21-31 held: the DP path was the best start, the cap equal to it, stage 2
+        # Infeasible_Problem_Detected after 227 iterations; with the room, 190 iterations, 113.5 J)
+        cap = max(min(force * (1 + s["force_slack"]), max(force, best_start)), force * (1 + CAP_ROOM))
         r2, _, st2 = nlp.solve(rho1, sg, stage=1, t_cap=cap, warm=True, max_iter=s["stage2_max_iter"])
-        r2, res2, lam = _within_cap(model, tr, F, rho1, r2, scenario, margin, cap)
+        t0 = time.perf_counter()
+        r2, res2, lam = _within_cap(model, tr, F, rho1, r2, scenario, margin, cap, _points(nlp))
         e2 = None if res2 is None else energy(pose_table(model, tr, F, r2))
         # kept only if it improves stage 2's own objective
         keep = res2 is not None and (
             _stage2_objective(model, tr, F, r2, s["second_stage"]) < _stage2_objective(model, tr, F, rho1,
                                                                                        s["second_stage"]))
+        _CHECK_TIME[0] += time.perf_counter() - t0
         stats["stage2"] = {"objective": s["second_stage"], "ipopt": st2["return_status"],
                            "iterations": st2["iterations"], "solve_s": st2["solve_s"],
                            "N": None if res2 is None else res2[0], "energy_J": e2, "kept": keep,
@@ -205,5 +325,11 @@ def run_global(scenario, case, model, tr, F) -> Solution:
         message += (f"; stage 2 ({s['second_stage']}, IPOPT {st2['return_status']} after {st2['iterations']} "
                     f"iterations) {'kept' if keep else 'not kept: infeasible, above the force cap or no cheaper'}")
     stats["final_solve_s"] = next((x["solve_s"] for x in tried if f"ipopt[{x['start']}]" == label), 0.0)
+    relax = stats.pop("_relax", None)
+    if relax:
+        bound = _lower_bound(scenario, case, model, tr, F, relax, stats)
+        result = max_force(pose_table(model, tr, F, rho1))
+        stats["lower_bound_N"] = bound
+        stats["gap"] = None if bound is None else (result - bound) / result
+    stats["checks_s"] = _CHECK_TIME[0]
     return Solution(rho1=rho1, status=status, message=message, stats=stats)
-

@@ -185,6 +185,33 @@ def _finite_max(x: np.ndarray) -> float:
     return float(np.max(x[np.isfinite(x)], initial=0.0))
 
 
+def segment_peaks(model: Model, tr: Trajectory, F, rho1, samples: int):
+    """Per segment (pose k to k+1) the largest |tau| found along it and where: ``(peak, u)``,
+    each of length ``n - 1``. Sampled at ``samples`` interior points and the endpoints, the
+    largest sample refined by a golden-section search between its neighbours. Non-finite
+    values (det(J2) exactly 0 at a sample) count as 0 here; see :func:`max_force_between_steps`."""
+    n = rho1.shape[0]
+    seg = np.arange(n - 1)
+    tau, det = segment_forces(model, tr, F, rho1, seg, samples)
+    tau = np.where(np.isfinite(tau), tau, 0.0)
+    du = 1.0 / (samples + 1)
+    j = np.argmax(tau, axis=1)
+    peak, where = tau[seg, j], j * du
+    a, b = np.clip((j - 1) * du, 0, 1), np.clip((j + 1) * du, 0, 1)
+    r = (np.sqrt(5) - 1) / 2
+    for _ in range(PEAK_STEPS):
+        c, d = b - r * (b - a), a + r * (b - a)
+        fc, _ = _forces_at(model, tr, F, rho1, seg, c)
+        fd, _ = _forces_at(model, tr, F, rho1, seg, d)
+        fc, fd = np.where(np.isfinite(fc), fc, 0.0), np.where(np.isfinite(fd), fd, 0.0)
+        for f, x in ((fc, c), (fd, d)):
+            up = f > peak
+            peak, where = np.where(up, f, peak), np.where(up, x, where)
+        left = fc >= fd
+        a, b = np.where(left, a, c), np.where(left, d, b)
+    return peak, where, det
+
+
 def max_force_between_steps(model: Model, tr: Trajectory, F: np.ndarray, rho1: np.ndarray,
                             samples: int) -> float:
     """Largest |tau| along the straight segments between consecutive poses.
@@ -192,7 +219,8 @@ def max_force_between_steps(model: Model, tr: Trajectory, F: np.ndarray, rho1: n
     Pose, wrench and base lengths are interpolated linearly. Each segment is sampled
     at ``samples`` interior points and its endpoints; then the largest sample is
     refined by a golden-section search between its neighbours, so that a denser
-    sampling finds no more unless the segment has a second, narrow peak. Where
+    sampling finds no more unless the segment has a second, narrow peak
+    (:func:`segment_peaks`). Where
     det(J2) changes sign between two samples (a singularity crossed between the
     poses, where the force is small at both) the sign change is bisected to 2^-60 of
     the step and the force is taken at its ends: the true supremum is unbounded, and
@@ -201,22 +229,9 @@ def max_force_between_steps(model: Model, tr: Trajectory, F: np.ndarray, rho1: n
     n = rho1.shape[0]
     if n < 2:
         return max_force(pose_table(model, tr, F, rho1))
-    seg = np.arange(n - 1)
-    tau, det = segment_forces(model, tr, F, rho1, seg, samples)
-    tau = np.where(np.isfinite(tau), tau, 0.0)  # det(J2) exactly 0 at a sample: the bisection below reports it
-    best = float(np.max(tau))
+    peak, _, det = segment_peaks(model, tr, F, rho1, samples)
+    best = float(np.max(peak))
     du = 1.0 / (samples + 1)
-    # a local peak: golden-section search on [u_j - du, u_j + du] around each segment's largest sample
-    j = np.argmax(tau, axis=1)
-    a, b = np.clip((j - 1) * du, 0, 1), np.clip((j + 1) * du, 0, 1)
-    r = (np.sqrt(5) - 1) / 2
-    for _ in range(PEAK_STEPS):
-        c, d = b - r * (b - a), a + r * (b - a)
-        fc, _ = _forces_at(model, tr, F, rho1, seg, c)
-        fd, _ = _forces_at(model, tr, F, rho1, seg, d)
-        best = max(best, _finite_max(fc), _finite_max(fd))
-        left = fc >= fd
-        a, b = np.where(left, a, c), np.where(left, d, b)
     # a crossing: bisect the first sign change of det(J2) on each such segment
     flips = np.sign(det[:, 1:]) * np.sign(det[:, :-1]) <= 0
     cross = np.flatnonzero(np.any(flips, axis=1))

@@ -173,6 +173,14 @@ SOLVER_KEYS = {
     # global: largest turn of a distal leg between two poses; keeps the straight segment
     # between poses away from rho_i2 = 0 and from the det(J2) = 0 it brings
     "max_leg_swing_deg": (_num(positive=True, hi=90.0), 90.0),
+    # global: interior points per segment between poses where |tau| <= t too (0: at the poses only,
+    # the paper's problem), and passes of mesh refinement adding a point at the peak of every
+    # segment whose between-pose force exceeds t by more than segment_tol
+    "segment_points": (_num(integer=True, nonneg=True, hi=50), 1),
+    "segment_refine": (_num(integer=True, nonneg=True, hi=20), 3),
+    "segment_tol": (_num(nonneg=True, hi=1.0), 0.002),
+    # global: the problem without coupling between poses, its value in stats (lower_bound_N, gap)
+    "lower_bound": (_bool, True),
     # keep the sign of det(J2) in every PPMP step, |det(J2)| >= guard_margin
     "singularity_guard": (_bool, False),
     "guard_margin": (_num(positive=True, hi=1.0), 0.002),

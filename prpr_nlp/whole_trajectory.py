@@ -68,6 +68,19 @@ IPOPT_WARM = {"ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-5, "ipop
 IPOPT_STAGE2 = {"ipopt.mu_strategy": "monotone"}
 
 
+def segment_grid(n_poses: int, points: int, extra=None):
+    """Interior points of the segments between poses: ``(k, u)``, segment ``k`` (pose k to
+    k+1) at fraction ``u``: ``points`` evenly spaced on every segment, ``u = j/(points+1)``,
+    then the ``extra`` ``(k, u)`` pairs of a mesh refinement."""
+    u = np.arange(1, points + 1) / (points + 1)
+    k = np.repeat(np.arange(n_poses - 1), u.size)
+    u = np.tile(u, n_poses - 1)
+    if extra is not None and len(extra[0]):
+        k = np.concatenate([k, np.asarray(extra[0], int)])
+        u = np.concatenate([u, np.asarray(extra[1], float)])
+    return k.astype(int), u.astype(float)
+
+
 class _Constraints:
     """Named groups of constraints ``lb <= g <= ub``, stacked into the NLP's ``g``."""
 
@@ -96,7 +109,8 @@ class WholeTrajectoryNLP:
 
     def __init__(self, model: Model, fixed, tr, F, stroke, max_speed: float, margin: float,
                  formulation: str = "condensed", second_stage: str = "energy", ipopt_options: dict | None = None,
-                 max_leg_swing_deg: float = 90.0):
+                 max_leg_swing_deg: float = 90.0, segment_points: int = 0, extra_points=None,
+                 coupled: bool = True):
         t0 = time.perf_counter()
         self.model, self.fixed, self.tr, self.F = model, tuple(fixed), tr, np.asarray(F)
         self.free, self.held = free_indices(fixed), held_indices(fixed)
@@ -129,10 +143,31 @@ class WholeTrajectoryNLP:
         c.add("epigraph -tau <= t", ca.vec(-tau) - t, -np.inf, 0)
         c.add("distal strokes (Eq. 8)", rho2, lo, hi)
         reach = max_speed * tr.dt
-        if nf:
+        if coupled and nf:
             c.add("base velocities (Eq. 9)", X[:, 1:] - X[:, :-1], -np.tile(reach, (nf, 1)), np.tile(reach, (nf, 1)))
-        c.add("distal velocities (Eq. 9)", rho2[:, 1:] - rho2[:, :-1], -np.tile(reach, (3, 1)), np.tile(reach, (3, 1)))
+        if coupled:  # uncoupled (each pose on its own, held lengths shared): the relaxation of the lower bound
+            c.add("distal velocities (Eq. 9)", rho2[:, 1:] - rho2[:, :-1], -np.tile(reach, (3, 1)),
+                  np.tile(reach, (3, 1)))
         c.add("singularity s det(J2) >= margin", sign * det - margin, 0, np.inf)
+        # Between poses: the statics at interior points of the straight segments (pose,
+        # wrench and base lengths interpolated, as results.max_force_between_steps does),
+        # through the same pose function, condensed (tau2 = adj(J2^T) F / det).
+        self.segment_k, self.segment_u = segment_grid(N, segment_points, extra_points)
+        self.n_segment_points = int(self.segment_k.size)
+        if self.n_segment_points:
+            k, u = self.segment_k, self.segment_u
+            M = k.size
+            # rho1 (3 x N) @ Wt: the interpolated base lengths, 3 x M
+            Wt = ca.DM(ca.Sparsity.triplet(N, M, np.concatenate([k, k + 1]).tolist(),
+                                           np.concatenate([np.arange(M), np.arange(M)]).tolist()),
+                       np.concatenate([1 - u, u]))
+            lerp = lambda A: A[k] * (1 - u)[:, None] + A[k + 1] * u[:, None]
+            seg_fn = pose_function(model, False).map(M)
+            _, tau_s, det_s, _ = seg_fn(ca.mtimes(rho1, Wt), ca.DM(lerp(tr.P).T),
+                                        ca.DM(lerp(tr.phi[:, None]).T), ca.DM(lerp(self.F).T))
+            c.add("segments tau <= t", ca.vec(tau_s) - t, -np.inf, 0)
+            c.add("segments -tau <= t", ca.vec(-tau_s) - t, -np.inf, 0)
+            c.add("segments s det(J2) >= margin", sign * det_s - margin, 0, np.inf)
         # A leg may turn by less than the swing limit between poses: d_i(k).d_i(k+1) >=
         # cos(swing) rho_i2(k) rho_i2(k+1), written without the unit vectors (at the default
         # 90 degrees it is bilinear, d.d' >= 0). Below 90 degrees, and with both ends within
@@ -143,7 +178,8 @@ class WholeTrajectoryNLP:
                             for i in range(3)])
         cos_swing = float(np.cos(np.radians(max_leg_swing_deg)))
         swing = dots - cos_swing * rho2[:, 1:] * rho2[:, :-1] if abs(cos_swing) > 1e-12 else dots
-        c.add("leg swing d_i(k).d_i(k+1) >= cos(max swing) rho_i2(k) rho_i2(k+1)", swing, 0, np.inf)
+        if coupled:
+            c.add("leg swing d_i(k).d_i(k+1) >= cos(max swing) rho_i2(k) rho_i2(k+1)", swing, 0, np.inf)
         c.add("stage 2: t <= t_cap", t - t_cap, -np.inf, 0)
         rho = ca.vertcat(rho1, rho2)
         if second_stage == "energy":
@@ -187,7 +223,13 @@ class WholeTrajectoryNLP:
         rho1 = np.asarray(rho1, float)
         ev = self.model.evaluate(self.tr.P, self.tr.phi, rho1, self.F)
         tau = np.hstack([ev["tau1"], ev["tau2"]])
-        parts = [rho1[:, self.free].T.ravel(order="F"), rho1[0, self.held], [np.abs(tau).max()]]
+        t = np.abs(tau).max()
+        if self.n_segment_points:  # t covers the interior points too: the start meets the epigraph
+            k, u = self.segment_k, self.segment_u
+            lerp = lambda A: A[k] * (1 - u)[:, None] + A[k + 1] * u[:, None]
+            es = self.model.evaluate(lerp(self.tr.P), lerp(self.tr.phi[:, None])[:, 0], lerp(rho1), lerp(self.F))
+            t = max(t, float(np.abs(np.hstack([es["tau1"], es["tau2"]])).max()))
+        parts = [rho1[:, self.free].T.ravel(order="F"), rho1[0, self.held], [t]]
         if self.lifted:
             parts.append(ev["tau2"].ravel())
         return np.concatenate(parts)
@@ -210,7 +252,12 @@ class WholeTrajectoryNLP:
         solver = self.solver(warm, max_iter, stage2=stage == 1)
         nf, nh, N = self._n
         t0 = time.perf_counter()
-        sol = solver(x0=self.start_vector(rho1_start), p=[sign, stage, t_cap], lbx=self.lbw, ubx=self.ubw,
+        x0 = self.start_vector(rho1_start)
+        if stage == 1 and t_cap > x0[nf * N + nh]:
+            # t midway to the cap: the start is strictly inside t <= t_cap and inside
+            # -t <= tau <= t at the poses where stage 1's maximum is attained
+            x0[nf * N + nh] = 0.5 * (x0[nf * N + nh] + t_cap)
+        sol = solver(x0=x0, p=[sign, stage, t_cap], lbx=self.lbw, ubx=self.ubw,
                      lbg=self.lbg, ubg=self.ubg)
         wall = time.perf_counter() - t0
         st = solver.stats()

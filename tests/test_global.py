@@ -120,3 +120,107 @@ def test_nlp_never_returns_worse_than_a_feasible_start():
     assert st["success"] and singularity_crossings(steps["det_J2"]) == 0
     assert max_force(steps) <= start_N + 1e-6
     assert t == pytest.approx(max_force(steps), rel=1e-6)
+
+
+def test_dp_grid_costs_are_the_models_statics():
+    """The DP's grid costs (Cramer's rule on the model's per-leg columns of J2^T) equal the
+    model's own |tau| and det(J2) at every grid point."""
+    from prpr_nlp.dp_initialiser import cost_function, grid_costs, leg_columns
+    sc = S.from_dict(_short(41) | {"cases": [{"method": "global"}]})
+    tr = sc.build_trajectory()
+    F = sc.build_wrench(tr)
+    model = Model(sc.manipulator.geometry)
+    g = np.linspace(0.01, 0.29, 8)
+    cols, a, rho2 = leg_columns(model, tr, F, g)
+    grid = np.array(np.meshgrid(g, g, g, indexing="ij")).reshape(3, -1)
+    f = cost_function(model, (0.01, 0.29)).map(grid.shape[1])
+    for j in (0, 20, 40):
+        c0, d0 = (np.asarray(x).reshape(8, 8, 8) for x in f(grid, np.repeat(tr.P[j][:, None], grid.shape[1], 1),
+                                                              tr.phi[j], np.repeat(F[j][:, None], grid.shape[1], 1)))
+        c1, d1 = grid_costs(cols[j], a[j], rho2[j], F[j], (0.01, 0.29))
+        fin = np.isfinite(c0)
+        assert np.array_equal(fin, np.isfinite(c1)) and fin.any()
+        np.testing.assert_allclose(c1[fin], c0[fin], rtol=1e-9)
+        np.testing.assert_allclose(d1, d0, rtol=1e-9, atol=1e-15)
+
+
+def test_segment_points_zero_is_the_poses_only_problem():
+    sc = S.from_dict(_short(41) | {"cases": [{"method": "global"}]})
+    tr = sc.build_trajectory()
+    F = sc.build_wrench(tr)
+    model = Model(sc.manipulator.geometry)
+    base = WholeTrajectoryNLP(model, (), tr, F, (0.01, 0.29), 0.15, 0.002, "lifted", "energy")
+    zero = WholeTrajectoryNLP(model, (), tr, F, (0.01, 0.29), 0.15, 0.002, "lifted", "energy", None, 90.0, 0)
+    two = WholeTrajectoryNLP(model, (), tr, F, (0.01, 0.29), 0.15, 0.002, "lifted", "energy", None, 90.0, 2,
+                             (np.array([3]), np.array([0.25])))
+    assert zero.constraint_groups == base.constraint_groups and zero.n_w == base.n_w
+    assert not any(name.startswith("segments") for name, _ in zero.constraint_groups)
+    assert two.n_segment_points == 2 * 40 + 1 and two.n_w == base.n_w
+    assert two.n_g == base.n_g + 13 * two.n_segment_points  # -t <= tau_j <= t (six actuators), s det >= margin
+
+
+def test_segment_points_bound_the_force_between_poses():
+    """t bounds |tau| at the interior points too, evaluated through the model."""
+    from prpr_nlp.results import _forces_at
+    sc = S.from_dict(_short(61) | {"cases": [{"method": "global"}]})
+    tr = sc.build_trajectory()
+    F = sc.build_wrench(tr)
+    model = Model(sc.manipulator.geometry)
+    (sign, (rho0, _)), *_ = sorted(dp_paths(model, tr, F, ("31",), (0.01, 0.29), 0.15, 0.02, 0.002).items(),
+                                    key=lambda kv: kv[1][1])
+    nlp = WholeTrajectoryNLP(model, ("31",), tr, F, (0.01, 0.29), 0.15, 0.002, "lifted", "none", None, 90.0, 3)
+    rho1, t, st = nlp.solve(within_speed_limit(rho0, tr.dt, 0.15, ("31",)), sign, warm=True)
+    assert st["success"], st
+    tau, det = _forces_at(model, tr, F, rho1, nlp.segment_k, nlp.segment_u)
+    assert tau.max() <= t * (1 + 1e-6) and np.all(sign * det >= 0.002 - 1e-9)
+    assert max_force(pose_table(model, tr, F, rho1)) <= t * (1 + 1e-6)
+
+
+def _global_cases(d, combos):
+    from prpr_nlp.runner import run_case
+    d = dict(d, cases=[{"method": "global", "fixed": list(f)} for f in combos])
+    sc = S.from_dict(d)
+    tr = sc.build_trajectory()
+    F = sc.build_wrench(tr)
+    return [run_case(sc, c, tr, F) for c in sc.cases]
+
+
+def _assert_same_results(a, b):
+    for x, y in zip(a, b, strict=True):
+        assert x.status == y.status, (x.case, x.status, y.status)
+        for k in ("max_force_N", "max_force_between_steps_N", "energy_J"):
+            assert getattr(x, k) == pytest.approx(getattr(y, k), rel=1e-6), (x.case, k)
+        assert x.singularity_crossings == y.singularity_crossings == 0
+
+
+#: the combination whose stage 2 failed on the negated seed wrench, and one with every base joint free
+TRANSFORM_COMBOS = [(), ("21", "31")]
+
+
+@pytest.mark.parametrize("kind", ["constant", "tangential"])
+def test_negated_wrench_gives_identical_results(kind):
+    """The statics are linear in the wrench: F and -F give the same |tau|, energy and status."""
+    d = _short(101)
+    if kind == "constant":
+        d["wrench"] = {"kind": "constant", "force_xy_N": [60.0, -80.0], "moment_Nm": 5.0}
+    neg = json.loads(json.dumps(d))
+    if kind == "constant":
+        neg["wrench"].update(force_xy_N=[-60.0, 80.0], moment_Nm=-5.0)
+    else:
+        neg["wrench"].update(force_sign=-1, moment_Nm=-d["wrench"]["moment_Nm"])
+    _assert_same_results(_global_cases(d, TRANSFORM_COMBOS), _global_cases(neg, TRANSFORM_COMBOS))
+
+
+def test_rotated_scenario_gives_identical_results():
+    """A circle about the base's centre, the manipulator, the platform and the wrench all
+    turned by 120 degrees: the same problem, the same results. ``phi_deg`` stays: the
+    platform joints sit at ``theta_i + phi`` with the base's ``theta_i`` (conventions.md),
+    so turning ``leg_angles_deg`` already turns the platform; ``phi + 120`` would turn it twice."""
+    d = spiral_dict(101)
+    d["trajectory"] = {"kind": "circle", "center_m": [0.0, 0.0], "radius_m": 0.03, "start_deg": 0.0,
+                       "end_deg": 90.0, "poses": 101, "speed_m_s": 0.005, "phi_deg": 30.0}
+    d["wrench"] = {"kind": "tangential", "force_N": 100.0, "force_sign": 1, "moment_Nm": 10.0}
+    rot = json.loads(json.dumps(d))
+    rot["manipulator"]["leg_angles_deg"] = [a + 120.0 for a in d["manipulator"]["leg_angles_deg"]]
+    rot["trajectory"].update(start_deg=120.0, end_deg=210.0)
+    _assert_same_results(_global_cases(d, TRANSFORM_COMBOS), _global_cases(rot, TRANSFORM_COMBOS))
