@@ -161,33 +161,62 @@ def _global_case(sc, fixed):
     return CaseSpec(f"global_fixed-{fixed_tag(fixed)}", "3-PRPR", "global", tuple(fixed), "optimise", None)
 
 
+def _global_settings() -> dict:
+    """Solver overrides for the global suite, from ``PRPR_BENCH_SOLVER`` (``key=value,...``),
+    e.g. ``segment_points=0`` for the poses-only problem."""
+    out = {}
+    for item in filter(None, os.environ.get("PRPR_BENCH_SOLVER", "").split(",")):
+        k, v = item.split("=")
+        out[k] = yaml.safe_load(v)
+    return out
+
+
 def bench_global(repeats: int) -> None:
-    """Method global per combination: initialiser, build and solve times, forces."""
+    """Method global per combination (``--jobs 1`` conditions: one case at a time in this
+    process): every phase's time, the forces at and between the poses, the lower bound."""
     from prpr_nlp.global_method import run_global
     from prpr_nlp.results import build_case_result
 
     sc, tr, F, model = _seed()
+    over = _global_settings()
+    if over:
+        import dataclasses
+
+        sc = dataclasses.replace(sc, solver={**sc.solver, **over})
     rows = []
     for fixed in DOKR_COMBINATIONS:
         case = _global_case(sc, fixed)
-        walls, res = [], None
+        walls, cpus, phases, res = [], [], [], None
         for _ in range(repeats):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             sol = run_global(sc, case, model, tr, F)
             walls.append(time.perf_counter() - t0)
+            cpus.append(time.process_time() - c0)
             res = build_case_result(case, model, tr, F, sol, sc, walls[-1])
+            st = res.stats
+            phases.append([st.get("initialiser_s", 0.0), st.get("build_s", 0.0), st.get("stage1_solve_s", 0.0),
+                           st.get("stage2", {}).get("solve_s", 0.0), st.get("lower_bound", {}).get("s", 0.0),
+                           st.get("checks_s", 0.0)])
         st = res.stats
         med, lo, hi = _median_min_max(walls)
+        ph = [statistics.median(p[q] for p in phases) for q in range(6)]
         rows.append([fixed_tag(fixed), res.status, res.max_force_N, res.max_force_between_steps_N, res.energy_J,
-                     res.singularity_crossings, st.get("stage1_N"), st.get("stage1_energy_J"),
-                     st.get("initialiser_s"), st.get("build_s"), st.get("final_solve_s"),
-                     sum(x["iterations"] for x in st.get("starts", [])), med, lo, hi])
+                     res.singularity_crossings, st.get("lower_bound_N"), st.get("gap"),
+                     st.get("segment_points", 0), *ph,
+                     sum(x["iterations"] for x in st.get("starts", [])), st.get("stage2", {}).get("iterations"),
+                     med, lo, hi, statistics.median(cpus)])
+    note = (f"{repeats} run(s) per combination, one at a time in one process (--jobs 1 conditions); medians. "
+            "Phases: `init_s` the DP and the PPMP starts, `build_s` symbolic construction and nlpsol creation "
+            "(refinement rebuilds included), `stage1_s` every stage-1 IPOPT solve (refinement included), "
+            "`stage2_s` the stage-2 solve, `bound_s` the uncoupled lower bound, `checks_s` the checks through "
+            "the model. `points`: interior segment points in the final NLP. `cpu_s`: this process's CPU time "
+            "(the machine is shared: wall time depends on the load).")
+    if over:
+        note += f" Solver overrides: {over}."
     write_table("global", "Method global: the whole-trajectory NLP per combination",
-                ["fixed", "status", "max_N", "between_steps_N", "energy_J", "crossings", "stage1_N",
-                 "stage1_energy_J", "initialiser_s", "build_s", "final_solve_s", "stage1_iterations",
-                 "wall_median_s", "wall_min_s", "wall_max_s"], rows,
-                f"{repeats} run(s) per combination. `final_solve_s`: the stage-1 IPOPT solve that gave the kept "
-                "solution; `build_s`: symbolic construction and the creation of the nlpsol instances.")
+                ["fixed", "status", "max_N", "between_steps_N", "energy_J", "crossings", "lower_bound_N", "gap",
+                 "points", "init_s", "build_s", "stage1_s", "stage2_s", "bound_s", "checks_s", "stage1_iterations",
+                 "stage2_iterations", "wall_median_s", "wall_min_s", "wall_max_s", "cpu_s"], rows, note)
 
 
 #: Wall-time budget of one solve in the formulations suite: cold starts can run for many minutes.

@@ -165,8 +165,8 @@ def dp_paths(model: Model, tr, F, fixed, stroke, max_speed: float, cell: float, 
     With a dict ``relax``, also the problem without coupling between poses, on the same
     grid and from the same costs: each pose's best grid point on its own, the held
     lengths shared, ``min_h max_k min_x c_k(x, h)`` over every pose ``k``. It is filled with
-    ``{sign: (value, rho1 (N, 3))}``: the value and, at the best held lengths, each pose's
-    best grid point (ties to the first).
+    ``{sign: (value, rho1 (N, 3), per_pose (N,))}``: the value and, at the best held
+    lengths, each pose's best grid point (ties to the first) and its cost.
     """
     lo, hi = stroke
     n_g = max(2, int(round((hi - lo) / cell)) + 1)
@@ -195,6 +195,7 @@ def dp_paths(model: Model, tr, F, fixed, stroke, max_speed: float, cell: float, 
     n_h = n_g ** len(held)
     R = {s: np.full(n_h, -np.inf) for s in V}
     arg = {s: np.zeros((tr.n_poses, n_h), dtype=int) for s in V}
+    best = {s: np.zeros((tr.n_poses, n_h)) for s in V}
     for k in range(N):
         charge = {s: np.full(shape, -np.inf) for s in V}
         for j in range(edges[k], edges[k + 1]):
@@ -205,7 +206,8 @@ def dp_paths(model: Model, tr, F, fixed, stroke, max_speed: float, cell: float, 
                 if relax is not None:
                     flat = np.transpose(cs, order).reshape(n_h, -1)
                     arg[s][j] = np.argmin(flat, axis=1)
-                    R[s] = np.maximum(R[s], flat[np.arange(n_h), arg[s][j]])
+                    best[s][j] = flat[np.arange(n_h), arg[s][j]]
+                    R[s] = np.maximum(R[s], best[s][j])
         for s, Vs in V.items():
             ck = charge[s]
             if k == 0:
@@ -227,7 +229,7 @@ def dp_paths(model: Model, tr, F, fixed, stroke, max_speed: float, cell: float, 
             idx[:, held] = np.unravel_index(hb, (n_g,) * len(held)) if held else np.zeros((0,), int)
             if free:
                 idx[:, list(free)] = np.column_stack(np.unravel_index(arg[s][:, hb], (n_g,) * len(free)))
-            relax[s] = (float(R[s][hb]), g[idx])
+            relax[s] = (float(R[s][hb]), g[idx], best[s][:, hb])
     return out
 
 

@@ -116,7 +116,8 @@ CAP_ROOM = 1e-6
 CAP_BLENDS = (1.0, 1 - 1e-4, 1 - 1e-3, 1 - 1e-2, 0.9, 0.5)
 
 
-def _within_cap(model, tr, F, rho_1, rho_2, scenario, margin: float, cap: float, points=None):
+def _within_cap(model, tr, F, rho_1, rho_2, scenario, margin: float, cap: float, points=None,
+                along: float | None = None):
     """The first of ``rho_1 + lam (rho_2 - rho_1)``, lam in :data:`CAP_BLENDS`, that passes
     :func:`_check` with its max force within ``cap``, its check and lam; ``(None, None, None)`` if none.
 
@@ -125,11 +126,21 @@ def _within_cap(model, tr, F, rho_1, rho_2, scenario, margin: float, cap: float,
     (the stage-1 solution) is within the cap, and a step back toward it removes the excess
     at almost none of the energy saved. A cap tightened inside the NLP instead made the
     start infeasible: IPOPT then wandered through its restoration phase for minutes.
+
+    With ``along``, the largest force along the segments (:func:`segment_peaks`) must be
+    within it too: stage 2's segment points bound it where stage 1's peaks were, and
+    stage 2 can move a peak between them (seen: 266.6 N between poses for 263.8 N).
     """
     for lam in CAP_BLENDS:
         r = rho_1 + lam * (rho_2 - rho_1)
         res = _check(model, tr, F, r, scenario, margin, points)
         if res and res[0] <= cap:
+            if along is not None:
+                t0 = time.perf_counter()
+                peak = float(segment_peaks(model, tr, F, r, scenario.solver["between_step_samples"])[0].max())
+                _CHECK_TIME[0] += time.perf_counter() - t0
+                if peak > along:
+                    continue
             return r, res, lam
     return None, None, None
 
@@ -154,33 +165,57 @@ def _stage2_objective(model, tr, F, rho1, kind: str) -> float:
     return float(np.sum(tau ** 2) / tau.shape[0])
 
 
+#: The lower bound refines the poses whose grid value is within this factor of the largest (at most BOUND_POSES).
+BOUND_WITHIN, BOUND_ROUNDS = 0.95, 4
+#: Wall-time net of a bound solve: the bound is a figure in the stats, never the solution, so a
+#: net that binds changes no result (seen: the uncoupled NLP over all 801 poses with 11 held,
+#: 21 iterations in 600 s; on the deciding poses only it takes seconds).
+BOUND_WALL_S = 30.0
+
+
 def _lower_bound(scenario, case, model, tr, F, relax, stats):
     """The problem without coupling between poses (no velocity limits, no leg-swing limit;
     each pose's best on its own, the held lengths shared, one sign of det(J2) kept at
     every pose), at the poses only: its value is at most the NLP's, whatever
     ``segment_points``. Its grid value (the DP's grid, from the DP's own costs) is
-    refined by IPOPT from the grid's best points, per sign; the bound is the smaller
-    of the two signs' values, each the smaller of its grid value and its refined, checked one.
+    refined by IPOPT, per sign, on the poses that decide it (grid value within
+    :data:`BOUND_WITHIN` of the largest), started from the grid's best points, the
+    poses whose grid value exceeds the refined value added until there are none (a
+    subset's value is a relaxation too); the bound is the smaller of the two signs'.
     A local refinement of a grid value: not a certificate (see docs/whole_trajectory_evidence.md)."""
     t0 = time.perf_counter()
     s = scenario.solver
     margin = s["guard_margin"]
     lo, hi = scenario.manipulator.stroke_m
     per_sign = {}
-    for sg, (grid_value, rho1) in sorted(relax.items()):
-        nlp = WholeTrajectoryNLP(model, case.fixed, tr, F, (lo, hi), scenario.manipulator.max_speed_m_s, margin,
-                                 "condensed", "none", {"ipopt.max_iter": s["ipopt_max_iter"],
-                                                       "ipopt.max_wall_time": s["ipopt_max_wall_s"]},
-                                 coupled=False)
-        r, _, st = nlp.solve(rho1, sg, stage=0, warm=True)
-        steps = pose_table(model, tr, F, r)
-        ok = (np.all(np.isfinite(steps["det_J2"])) and np.all(sg * steps["det_J2"] >= margin * (1 - 1e-6))
-              and feasibility_violation(steps, tr, (lo, hi), np.inf, model.manipulator) is None)
-        refined = max_force(steps) if ok else None
-        per_sign["+" if sg > 0 else "-"] = {"grid_N": grid_value, "refined_N": refined, "ipopt": st["return_status"],
-                                            "iterations": st["iterations"]}
-        per_sign["+" if sg > 0 else "-"]["N"] = min(grid_value, refined if refined is not None else np.inf)
-    bound = min((v["N"] for v in per_sign.values()), default=None)
+    for sg, (grid_value, rho1, per_pose) in sorted(relax.items()):
+        S_ = np.flatnonzero(per_pose >= BOUND_WITHIN * grid_value)
+        entry = {"grid_N": grid_value, "N": None}
+        for _ in range(BOUND_ROUNDS):
+            sub = tr.subset(S_)
+            nlp = WholeTrajectoryNLP(model, case.fixed, sub, F[S_], (lo, hi), scenario.manipulator.max_speed_m_s,
+                                     margin, "condensed", "none",
+                                     {"ipopt.max_iter": s["ipopt_max_iter"],
+                                      "ipopt.max_wall_time": min(s["ipopt_max_wall_s"], BOUND_WALL_S)},
+                                     coupled=False)
+            r, _, st = nlp.solve(rho1[S_], sg, stage=0, warm=True)
+            steps = pose_table(model, sub, F[S_], r)
+            ok = (st["success"] and np.all(np.isfinite(steps["det_J2"]))
+                  and np.all(sg * steps["det_J2"] >= margin * (1 - 1e-6))
+                  and feasibility_violation(steps, sub, (lo, hi), np.inf, model.manipulator) is None)
+            entry.update(ipopt=st["return_status"], iterations=entry.get("iterations", 0) + st["iterations"],
+                         poses_refined=int(S_.size))
+            if not ok:
+                entry["N"] = None
+                break
+            entry["N"] = max_force(steps)
+            more = np.setdiff1d(np.flatnonzero(per_pose > entry["N"]), S_)
+            if not more.size:  # every other pose's grid value, an upper estimate of its own, is below
+                break
+            S_ = np.union1d(S_, more)
+        per_sign["+" if sg > 0 else "-"] = entry
+    vals = [v["N"] for v in per_sign.values()]
+    bound = None if not vals or None in vals else min(vals)
     stats["lower_bound"] = {"grid_m": s["dp_grid_m"], "signs": per_sign, "s": time.perf_counter() - t0}
     return bound
 
@@ -305,7 +340,13 @@ def run_global(scenario, case, model, tr, F) -> Solution:
         cap = max(min(force * (1 + s["force_slack"]), max(force, best_start)), force * (1 + CAP_ROOM))
         r2, _, st2 = nlp.solve(rho1, sg, stage=1, t_cap=cap, warm=True, max_iter=s["stage2_max_iter"])
         t0 = time.perf_counter()
-        r2, res2, lam = _within_cap(model, tr, F, rho1, r2, scenario, margin, cap, _points(nlp))
+        along = None
+        if s["segment_points"] and s["segment_refine"]:
+            t1 = time.perf_counter()
+            peak1 = float(segment_peaks(model, tr, F, rho1, s["between_step_samples"])[0].max())
+            _CHECK_TIME[0] += time.perf_counter() - t1
+            along = max(cap * (1 + s["segment_tol"]), peak1)
+        r2, res2, lam = _within_cap(model, tr, F, rho1, r2, scenario, margin, cap, _points(nlp), along)
         e2 = None if res2 is None else energy(pose_table(model, tr, F, r2))
         # kept only if it improves stage 2's own objective
         keep = res2 is not None and (

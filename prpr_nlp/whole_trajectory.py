@@ -163,11 +163,13 @@ class WholeTrajectoryNLP:
                        np.concatenate([1 - u, u]))
             lerp = lambda A: A[k] * (1 - u)[:, None] + A[k + 1] * u[:, None]
             seg_fn = pose_function(model, False).map(M)
-            _, tau_s, det_s, _ = seg_fn(ca.mtimes(rho1, Wt), ca.DM(lerp(tr.P).T),
+            _, tau_s, _, _ = seg_fn(ca.mtimes(rho1, Wt), ca.DM(lerp(tr.P).T),
                                         ca.DM(lerp(tr.phi[:, None]).T), ca.DM(lerp(self.F).T))
             c.add("segments tau <= t", ca.vec(tau_s) - t, -np.inf, 0)
             c.add("segments -tau <= t", ca.vec(-tau_s) - t, -np.inf, 0)
-            c.add("segments s det(J2) >= margin", sign * det_s - margin, 0, np.inf)
+            # no s det(J2) >= margin here: the DP's paths keep the margin at the poses only, and a
+            # start that broke it at an interior point was infeasible (seen, 21 held: stage 1 ended
+            # above its start, stage 2 Infeasible_Problem_Detected). |tau| <= t keeps det(J2) off zero.
         # A leg may turn by less than the swing limit between poses: d_i(k).d_i(k+1) >=
         # cos(swing) rho_i2(k) rho_i2(k+1), written without the unit vectors (at the default
         # 90 degrees it is bilinear, d.d' >= 0). Below 90 degrees, and with both ends within

@@ -156,7 +156,7 @@ def test_segment_points_zero_is_the_poses_only_problem():
     assert zero.constraint_groups == base.constraint_groups and zero.n_w == base.n_w
     assert not any(name.startswith("segments") for name, _ in zero.constraint_groups)
     assert two.n_segment_points == 2 * 40 + 1 and two.n_w == base.n_w
-    assert two.n_g == base.n_g + 13 * two.n_segment_points  # -t <= tau_j <= t (six actuators), s det >= margin
+    assert two.n_g == base.n_g + 12 * two.n_segment_points  # -t <= tau_j <= t, six actuators
 
 
 def test_segment_points_bound_the_force_between_poses():
@@ -172,7 +172,7 @@ def test_segment_points_bound_the_force_between_poses():
     rho1, t, st = nlp.solve(within_speed_limit(rho0, tr.dt, 0.15, ("31",)), sign, warm=True)
     assert st["success"], st
     tau, det = _forces_at(model, tr, F, rho1, nlp.segment_k, nlp.segment_u)
-    assert tau.max() <= t * (1 + 1e-6) and np.all(sign * det >= 0.002 - 1e-9)
+    assert tau.max() <= t * (1 + 1e-6) and np.all(sign * det > 0)
     assert max_force(pose_table(model, tr, F, rho1)) <= t * (1 + 1e-6)
 
 
