@@ -165,12 +165,14 @@ def _stage2_objective(model, tr, F, rho1, kind: str) -> float:
     return float(np.sum(tau ** 2) / tau.shape[0])
 
 
-#: The lower bound refines the poses whose grid value is within this factor of the largest (at most BOUND_POSES).
+#: The lower bound refines the poses whose grid value is within this factor of the largest, in up to BOUND_ROUNDS rounds.
 BOUND_WITHIN, BOUND_ROUNDS = 0.95, 4
 #: Wall-time net of a bound solve: the bound is a figure in the stats, never the solution, so a
 #: net that binds changes no result (seen: the uncoupled NLP over all 801 poses with 11 held,
 #: 21 iterations in 600 s; on the deciding poses only it takes seconds).
-BOUND_WALL_S = 30.0
+BOUND_WALL_S = 10.0
+#: Iterations of a bound solve (seen: 500 without convergence with 21 held, 140 poses; 12 to 71 elsewhere).
+BOUND_MAX_ITER = 150
 
 
 def _lower_bound(scenario, case, model, tr, F, relax, stats):
@@ -195,13 +197,13 @@ def _lower_bound(scenario, case, model, tr, F, relax, stats):
             sub = tr.subset(S_)
             nlp = WholeTrajectoryNLP(model, case.fixed, sub, F[S_], (lo, hi), scenario.manipulator.max_speed_m_s,
                                      margin, "condensed", "none",
-                                     {"ipopt.max_iter": s["ipopt_max_iter"],
+                                     {"ipopt.max_iter": BOUND_MAX_ITER,
                                       "ipopt.max_wall_time": min(s["ipopt_max_wall_s"], BOUND_WALL_S)},
                                      coupled=False)
             r, _, st = nlp.solve(rho1[S_], sg, stage=0, warm=True)
             steps = pose_table(model, sub, F[S_], r)
             ok = (st["success"] and np.all(np.isfinite(steps["det_J2"]))
-                  and np.all(sg * steps["det_J2"] >= margin * (1 - 1e-6))
+                  and np.all(sg * steps["det_J2"] >= margin - 1e-6)
                   and feasibility_violation(steps, sub, (lo, hi), np.inf, model.manipulator) is None)
             entry.update(ipopt=st["return_status"], iterations=entry.get("iterations", 0) + st["iterations"],
                          poses_refined=int(S_.size))
@@ -220,17 +222,27 @@ def _lower_bound(scenario, case, model, tr, F, relax, stats):
     return bound
 
 
-def _build(scenario, case, model, tr, F, extra=None) -> WholeTrajectoryNLP:
+#: Every NLP built for the case in hand (their build_s, nlpsol creations included, sum to the stats' build_s).
+_BUILT: list = []
+
+
+def _build(scenario, case, model, tr, F, extra=None, points: int | None = None) -> WholeTrajectoryNLP:
     s = scenario.solver
-    return WholeTrajectoryNLP(model, case.fixed, tr, F, scenario.manipulator.stroke_m,
+    points = s["segment_points"] if points is None else points
+    _BUILT.append(WholeTrajectoryNLP(model, case.fixed, tr, F, scenario.manipulator.stroke_m,
                               scenario.manipulator.max_speed_m_s, s["guard_margin"], s["formulation"],
                               s["second_stage"],
                               {"ipopt.max_iter": s["ipopt_max_iter"], "ipopt.max_wall_time": s["ipopt_max_wall_s"]},
-                              s["max_leg_swing_deg"], s["segment_points"], extra)
+                              s["max_leg_swing_deg"], points, extra))
+    return _BUILT[-1]
 
 
 def _points(nlp):
     return nlp.segment_k, nlp.segment_u
+
+
+#: Evenly spaced points added, besides its peak, on a segment the refinement picks.
+REFINE_DENSE = 0
 
 
 def _refine(scenario, case, model, tr, F, nlp, force, label, rho1, sg, stats):
@@ -250,14 +262,17 @@ def _refine(scenario, case, model, tr, F, nlp, force, label, rho1, sg, stats):
         passes.append(entry)
         if not bad.size:
             break
-        extra = (np.concatenate([extra[0], bad]), np.concatenate([extra[1], u[bad]]))
-        build0 = nlp.build_s
+        # the peak, and REFINE_DENSE evenly spaced points on the same segment (stage 2 can move a
+        # peak along its segment). 0: with 7, on the seed none fixed, the next local optimum was
+        # 291.0 N instead of 263.8 N (docs/whole_trajectory_evidence.md)
+        dense = np.arange(1, REFINE_DENSE + 1) / (REFINE_DENSE + 1)
+        extra = (np.concatenate([extra[0], bad, np.repeat(bad, dense.size)]),
+                 np.concatenate([extra[1], u[bad], np.tile(dense, bad.size)]))
         nlp2 = _build(scenario, case, model, tr, F, extra)
         r, _, st = nlp2.solve(rho1, sg, stage=0, warm=True)
         res = _check(model, tr, F, r, scenario, margin, _points(nlp2))
         entry.update(ipopt=st["return_status"], iterations=st["iterations"], solve_s=st["solve_s"],
                      build_s=nlp2.build_s, points=nlp2.n_segment_points, result_N=None if res is None else res[0])
-        stats["build_s"] = stats.get("build_s", build0) + nlp2.build_s
         stats["stage1_solve_s"] += st["solve_s"]
         if res is None or not st["success"]:
             break  # keep the last verified solution (its NLP has fewer points)
@@ -270,9 +285,11 @@ def run_global(scenario, case, model, tr, F) -> Solution:
     s = scenario.solver
     margin = s["guard_margin"]
     _CHECK_TIME[0] = 0.0
+    _BUILT.clear()
     stats = {"dokr": 3 - len(case.fixed), "formulation": s["formulation"]}
     starts = _starts(scenario, case, model, tr, F, stats)
-    nlp = _build(scenario, case, model, tr, F)
+    # stage 1 on the poses (the paper's problem); the segments come after, from its solution
+    nlp = _build(scenario, case, model, tr, F, points=0)
     pts = _points(nlp)
     # Every feasible, consistent start is a candidate; the best few are refined by IPOPT.
     scored, candidates = [], []
@@ -317,14 +334,27 @@ def run_global(scenario, case, model, tr, F) -> Solution:
     status = "ok" if any_success else _unsuccessful(tried[-1]["ipopt"] if tried else "not run")
     # ... and never above the best feasible, consistent start: the result is no worse than it
     best_start = min((c[0] for c in candidates if not c[1].startswith("ipopt[")), default=np.inf)
-    if s["segment_points"] and s["segment_refine"]:
-        n0 = nlp.n_segment_points
-        nlp, force, label, rho1, sg = _refine(scenario, case, model, tr, F, nlp, force, label, rho1, sg, stats)
-        if nlp.n_segment_points != n0:  # the starts measured at the refined NLP's points
+    if s["segment_points"]:
+        # the segments: every one with segment_points interior points, solved warm from the
+        # poses' optimum, then the refinement; a failure keeps the poses' solution, and says so
+        nlp1 = _build(scenario, case, model, tr, F)
+        r, _, st = nlp1.solve(rho1, sg, stage=0, warm=True)
+        res = _check(model, tr, F, r, scenario, margin, _points(nlp1))
+        stats["stage1_solve_s"] += st["solve_s"]
+        stats["segments"] = {"ipopt": st["return_status"], "iterations": st["iterations"], "solve_s": st["solve_s"],
+                             "build_s": nlp1.build_s, "poses_N": force, "result_N": None if res is None else res[0]}
+        if res is not None and st["success"]:
+            nlp, force, label, rho1, sg = nlp1, res[0], f"segments[{label}]", r, res[1]
+            if s["segment_refine"]:
+                nlp, force, label, rho1, sg = _refine(scenario, case, model, tr, F, nlp, force, label, rho1, sg,
+                                                      stats)
+            # the starts measured at the final NLP's points: the cap of stage 2 below
             best_start = min((c[0] for c in (_check(model, tr, F, c[2], scenario, margin, _points(nlp))
                                              for c in candidates if not c[1].startswith("ipopt[")) if c),
                              default=np.inf)
             stats["segment_points"] = nlp.n_segment_points
+        else:
+            stats["segments"]["kept"] = False
     stats.update(stage1_N=force, stage1_from=label, det_sign=int(sg),
                  stage1_energy_J=energy(pose_table(model, tr, F, rho1)))
     message = f"best of {len(tried)} IPOPT solves and {len(starts)} starts: {label}" + (
@@ -341,7 +371,7 @@ def run_global(scenario, case, model, tr, F) -> Solution:
         r2, _, st2 = nlp.solve(rho1, sg, stage=1, t_cap=cap, warm=True, max_iter=s["stage2_max_iter"])
         t0 = time.perf_counter()
         along = None
-        if s["segment_points"] and s["segment_refine"]:
+        if nlp.n_segment_points:
             t1 = time.perf_counter()
             peak1 = float(segment_peaks(model, tr, F, rho1, s["between_step_samples"])[0].max())
             _CHECK_TIME[0] += time.perf_counter() - t1
@@ -365,6 +395,8 @@ def run_global(scenario, case, model, tr, F) -> Solution:
                       f"stage 2 failed ({st2['return_status']}): best feasible solution kept")
         message += (f"; stage 2 ({s['second_stage']}, IPOPT {st2['return_status']} after {st2['iterations']} "
                     f"iterations) {'kept' if keep else 'not kept: infeasible, above the force cap or no cheaper'}")
+    stats["build_s"] = sum(n.build_s for n in _BUILT)
+    _BUILT.clear()
     stats["final_solve_s"] = next((x["solve_s"] for x in tried if f"ipopt[{x['start']}]" == label), 0.0)
     relax = stats.pop("_relax", None)
     if relax:

@@ -175,8 +175,11 @@ SOLVER_KEYS = {
     "max_leg_swing_deg": (_num(positive=True, hi=90.0), 90.0),
     # global: interior points per segment between poses where |tau| <= t too (0: at the poses only,
     # the paper's problem), and passes of mesh refinement adding a point at the peak of every
-    # segment whose between-pose force exceeds t by more than segment_tol
-    "segment_points": (_num(integer=True, nonneg=True, hi=50), 1),
+    # segment whose between-pose force exceeds t by more than segment_tol (only with segment_points
+    # >= 1). Default 0, by measurement: on the seed, none fixed, 1 point and 3 passes bound the
+    # whole path at 263.8 N (poses only: 264.1 N between poses) for 250 N at the poses and 2.3
+    # times the energy (docs/whole_trajectory_evidence.md)
+    "segment_points": (_num(integer=True, nonneg=True, hi=50), 0),
     "segment_refine": (_num(integer=True, nonneg=True, hi=20), 3),
     "segment_tol": (_num(nonneg=True, hi=1.0), 0.002),
     # global: the problem without coupling between poses, its value in stats (lower_bound_N, gap)
