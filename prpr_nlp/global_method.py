@@ -281,7 +281,19 @@ def _refine(scenario, case, model, tr, F, nlp, force, label, rho1, sg, stats):
     return nlp, force, label, rho1, sg
 
 
+def canonical_wrench(F) -> np.ndarray:
+    """``F`` or ``-F``, whichever has its first nonzero entry (row by row) positive. The statics
+    are linear in the wrench (``tau(-F) = -tau(F)`` exactly, in floating point too), so every
+    ``|tau|``, the energy and ``det(J2)`` are the same for both: solving for the canonical one
+    makes ``F`` and ``-F`` give the same iterates, bit for bit, not two runs of a nonconvex
+    solve that may part on rounding (seen on the seed, 21-31 held: 113.44 J and 113.49 J)."""
+    F = np.asarray(F, float)
+    nz = np.flatnonzero(F.ravel())
+    return -F if nz.size and F.ravel()[nz[0]] < 0 else F
+
+
 def run_global(scenario, case, model, tr, F) -> Solution:
+    F = canonical_wrench(F)
     s = scenario.solver
     margin = s["guard_margin"]
     _CHECK_TIME[0] = 0.0

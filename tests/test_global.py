@@ -224,3 +224,17 @@ def test_rotated_scenario_gives_identical_results():
     rot["manipulator"]["leg_angles_deg"] = [a + 120.0 for a in d["manipulator"]["leg_angles_deg"]]
     rot["trajectory"].update(start_deg=120.0, end_deg=210.0)
     _assert_same_results(_global_cases(d, TRANSFORM_COMBOS), _global_cases(rot, TRANSFORM_COMBOS))
+
+
+def test_segments_and_refinement_bound_the_whole_path():
+    """With segment_points >= 1 the kept result's force along the whole path (as
+    max_force_between_steps finds it) is within the stage-2 cap and segment_tol of t."""
+    d = _short(61)
+    d["solver"].update(segment_points=1, segment_refine=2)
+    (r,) = _global_cases(d, [("31",)])
+    st = r.stats
+    assert r.status == "ok" and st["segments"]["ipopt"] == "Solve_Succeeded" and st["segment_refine"]
+    assert st["segment_points"] >= 60
+    bound = st["stage1_N"] * (1 + d["solver"]["force_slack"]) * (1 + 0.002)
+    assert r.max_force_between_steps_N <= bound * (1 + 1e-9)
+    assert r.max_force_N <= r.max_force_between_steps_N + 1e-9
