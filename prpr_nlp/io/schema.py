@@ -163,6 +163,17 @@ SOLVER_KEYS = {
     # global: largest turn of a distal leg between two poses; keeps the straight segment
     # between poses away from rho_i2 = 0 and from the det(J2) = 0 it brings
     "max_leg_swing_deg": (number(positive=True, hi=90.0), 90.0),
+    # global: interior points per segment between poses where |tau| <= t too (0: at the poses only,
+    # the paper's problem), and passes of mesh refinement adding a point at the peak of every
+    # segment whose between-pose force exceeds t by more than segment_tol (only with segment_points
+    # >= 1). Default 0, by measurement: on the seed, none fixed, 1 point and 3 passes bound the
+    # whole path at 263.8 N (poses only: 264.1 N between poses) for 250 N at the poses and 2.3
+    # times the energy (docs/whole_trajectory_evidence.md)
+    "segment_points": (number(integer=True, nonneg=True, hi=50), 0),
+    "segment_refine": (number(integer=True, nonneg=True, hi=20), 3),
+    "segment_tol": (number(nonneg=True, hi=1.0), 0.002),
+    # global: the problem without coupling between poses, its value in stats (lower_bound_N, gap)
+    "lower_bound": (boolean, True),
     # keep the sign of det(J2) in every PPMP step, |det(J2)| >= guard_margin
     "singularity_guard": (boolean, False),
     "guard_margin": (number(positive=True, hi=1.0), 0.002),
