@@ -1,19 +1,30 @@
 """Method ``global``: initialise, solve the whole-trajectory NLP, keep the best, then stage 2.
 
-The NLP has many local optima (from a constant start of 0.15 m IPOPT ends near
-2,400 N). So it is started from singularity-consistent trajectories found
-globally, and warm-started so that IPOPT refines them instead of wandering off:
+The NLP has many local optima: from a constant start of 0.15 m IPOPT does not converge
+(801-pose seed spiral, nothing held, after 60 s: 4.7e4 N condensed and 1.5e5 N lifted,
+with 3 and 10 sign changes of det(J2); ``benchmarks/results/reference.md``). So it is
+started from singularity-consistent trajectories found globally, and warm-started so
+that IPOPT refines them instead of wandering off:
 
-1. the dynamic programme of :mod:`prpr_nlp.dp_initialiser`, for each sign of det(J2);
-2. PPMP passes: step 2 from the DP's pose-0 configuration and from [16]'s start,
-   with and without the singularity guard, and the full PPMP (step 1) of the
-   same combination, with and without the guard.
+1. the dynamic programme of :mod:`prpr_nlp.methods.dp_initialiser`, a path for each sign
+   of det(J2) that has one (the only place where both signs are tried);
+2. PPMP passes: step 2 from the DP paths' pose-0 configurations and from the minimiser
+   of the forces at pose 0 (the method of [16]), with and without the singularity
+   guard, and, with ``global_ppmp_step1``, from the PPMP's step 1 of the same
+   combination, with and without the guard. A pass that changes the sign of det(J2)
+   is no start.
 
-Every start that meets the strokes, the velocity limits (to 1e-6) and keeps one
-sign of det(J2) is itself a candidate; every IPOPT solution too, after the same
-check through the model. The best candidate is kept, so the result is never
-worse than the best feasible, consistent start. Stage 2 then minimises the
-energy with the max force held within ``force_slack`` of it.
+Every start that meets the strokes, the velocity limits (to 1e-6) and keeps one sign
+of det(J2), at the poses and at the samples between them, is itself a candidate. The
+starts are ranked by their own largest force, and IPOPT refines at most
+``global_refine`` of them, each with its own sign, stopping at the first whose force is
+more than ``REFINE_WITHIN`` (1.2) times the best start's or once a verified solution is
+no worse than the next start. Every IPOPT solution is checked like a start. The best
+candidate is kept, so the result is never worse than the best feasible, consistent
+start. With ``segment_points``, the forces between poses enter the epigraph and a
+refinement adds points where they still exceed it. Stage 2 then minimises the
+(smoothed) energy with the max force held within ``force_slack`` of it; the lower bound
+of :mod:`prpr_nlp.methods.lower_bound` goes in the stats.
 """
 
 from __future__ import annotations

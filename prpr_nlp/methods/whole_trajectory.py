@@ -1,19 +1,32 @@
 """The whole-trajectory NLP (method ``global``): every pose in one IPOPT problem.
 
-Written in CasADi's Opti style; ``docs/formulation.md`` writes it out line by line.
+Built as a raw CasADi ``nlpsol`` problem (decision vector ``w``, constraints ``g`` with
+bounds ``lbg <= g <= ubg``, parameters ``p``), not with ``Opti``; ``docs/formulation.md``
+writes it out line by line and ``docs/tutorial.ipynb`` builds the same problem in ``Opti``.
+Here ``k`` is the pose index, ``k = 0 .. N-1``; the unit vector along z of the paper's
+Eq. (1) is written ``e_z``.
 
-Decision variables, for a combination with free base joints ``F`` and held ``H``:
+Decision vector ``w = [vec(X); h; t; vec(T2)]``, for a combination with free base joints
+``Fr`` and held ``H``:
 
-* ``X``  (|F| x N): the free base lengths ``rho_i1(k)`` at every pose;
-* ``h``  (|H|):     the held base lengths, shared by every pose;
-* ``t``:            the epigraph variable of the max-force objective;
-* ``T2`` (3 x N):   the distal forces ``tau_i2(k)``, lifted formulation only.
+* ``X``  (|Fr| x N): the free base lengths ``rho_i1(k)`` at every pose;
+* ``h``  (|H|):      the held base lengths, one per held actuator, shared by every pose;
+* ``t``:             the epigraph variable of the max-force objective;
+* ``T2`` (3 x N):    the distal forces ``tau_i2(k)``, lifted formulation only.
 
-Stage 1 minimises ``t`` subject to ``-t <= tau_j(k) <= t`` (six actuators, every
-pose), the strokes, the velocity limits as finite differences, ``s det(J2(k)) >=
-margin`` at every pose (the sign ``s`` is a parameter; both are tried), and, when
-lifted, ``J2^T(k) tau2(k) = F(k)``. Stage 2 keeps ``t <= (1 + slack) t*`` and
-minimises the energy (or ``sum tau^T tau``).
+Parameters ``p = [s, stage, t_cap]``.
+
+Stage 1 minimises ``t`` subject to ``-t <= tau_j(k) <= t`` (six actuators, every pose;
+with ``segment_points``, also at interior points of the straight segments between
+poses, condensed), the strokes, the velocity limits as finite differences between
+consecutive poses, ``s det(J2(k)) >= margin`` at every pose, the leg-swing limit
+``d_i(k).d_i(k+1) >= cos(max swing) rho_i2(k) rho_i2(k+1)`` and, when lifted,
+``J2^T(k) tau2(k) = F(k)``. The sign ``s`` is a parameter, fixed for a solve: the caller
+(:mod:`prpr_nlp.methods.global_method`) passes the sign of each start; only the dynamic
+programme tries both. Stage 2 keeps ``t <= t_cap`` and minimises a smoothed surrogate of
+the energy, ``sum sqrt(w^2 + eps^2) - eps`` with ``w`` the work of each actuator over each
+step and ``eps = ENERGY_EPS_J`` (0.01 J per term; below the exact energy by at most
+``6 (N-1) eps``), or ``sum tau^T tau / N``.
 
 The per-pose kinematics and statics come from :meth:`Model.expressions`, wrapped
 in a CasADi function and ``map``-ped over the poses: one symbolic pose, N calls.
@@ -110,7 +123,7 @@ class WholeTrajectoryNLP:
     """
 
     def __init__(self, model: Model, fixed, tr, F, stroke, max_speed: float, margin: float,
-                 formulation: str = "condensed", second_stage: str = "energy", ipopt_options: dict | None = None,
+                 formulation: str, second_stage: str, ipopt_options: dict | None = None,
                  max_leg_swing_deg: float = 90.0, segment_points: int = 0, extra_points=None,
                  coupled: bool = True):
         t0 = time.perf_counter()
@@ -174,10 +187,12 @@ class WholeTrajectoryNLP:
             # above its start, stage 2 Infeasible_Problem_Detected). |tau| <= t keeps det(J2) off zero.
         # A leg may turn by less than the swing limit between poses: d_i(k).d_i(k+1) >=
         # cos(swing) rho_i2(k) rho_i2(k+1), written without the unit vectors (at the default
-        # 90 degrees it is bilinear, d.d' >= 0). Below 90 degrees, and with both ends within
+        # 90 degrees it is bilinear, d.d' >= 0). At or below 90 degrees, and with both ends within
         # the stroke, |B_i - A_i| >= rho_min / sqrt(2) all along the straight segment between
         # the poses. Without it the optimum swings a short leg through A_i = B_i in one step
-        # and det(J2) dips through zero between two poses (seen: 151,000 N between poses).
+        # and det(J2) dips through zero between two poses (seen: 151,000 N between poses). It does
+        # not keep det(J2) from vanishing between poses otherwise (concurrent or parallel distal
+        # lines): global_method's check samples that.
         dots = ca.vertcat(*[d[2 * i, 1:] * d[2 * i, :-1] + d[2 * i + 1, 1:] * d[2 * i + 1, :-1]
                             for i in range(3)])
         cos_swing = float(np.cos(np.radians(max_leg_swing_deg)))
@@ -224,7 +239,8 @@ class WholeTrajectoryNLP:
         return self._solvers[key]
 
     def start_vector(self, rho1) -> np.ndarray:
-        """The decision vector at base lengths ``rho1`` (N, 3): t, T2 and E from the model."""
+        """The decision vector at base lengths ``rho1`` (N, 3): ``X`` and ``h`` from ``rho1``,
+        ``t`` the largest ``|tau|`` and, when lifted, ``T2`` from the model."""
         nf, nh, N = self._n
         rho1 = np.asarray(rho1, float)
         ev = self.model.evaluate(self.tr.P, self.tr.phi, rho1, self.F)
