@@ -362,8 +362,16 @@ def scaling_table(rows, repeats) -> None:
                 + "; ".join(fits) + ". " + " ".join(verdicts))
 
 
+def bench_sweep(repeats: int) -> None:
+    """Sweeps on Dask against ``run --jobs`` for the same cases (benchmarks/sweep.py)."""
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    import sweep as sweep_bench
+
+    sweep_bench.main(["--repeats", str(repeats)])
+
+
 SUITES = {"step2": bench_step2, "table1": bench_table1, "global": bench_global, "formulations": bench_formulations,
-          "scaling": bench_scaling}
+          "scaling": bench_scaling, "sweep": bench_sweep}
 
 
 def main(argv=None) -> int:
