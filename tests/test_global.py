@@ -5,10 +5,9 @@ import json
 import numpy as np
 import pytest
 
-from conftest import run_cli, spiral_dict, write_yaml
+from conftest import recheck_case, run_cli, spiral_dict, write_yaml
 from prpr_nlp.evaluation.metrics import max_force, pose_table, singularity_crossings
 from prpr_nlp.io import scenario as S
-from prpr_nlp.io.files import read_steps_csv
 from prpr_nlp.methods.dp_initialiser import dp_paths, knot_poses, knot_windows, within_speed_limit
 from prpr_nlp.methods.whole_trajectory import WholeTrajectoryNLP
 from prpr_nlp.model import Model
@@ -20,33 +19,27 @@ def _short(poses=101):
     return d
 
 
-def _check_csv(c, out, stroke=(0.01, 0.29), vmax=0.15):
-    s = read_steps_csv(out / c["steps_csv"])
-    rho = np.column_stack([s[f"rho{i}{j}_m"] for j in (1, 2) for i in (1, 2, 3)])
-    tau = np.column_stack([s[f"tau{i}{j}_N"] for j in (1, 2) for i in (1, 2, 3)])
-    assert rho.min() >= stroke[0] - 1e-6 and rho.max() <= stroke[1] + 1e-6
-    v = np.diff(rho, axis=0) / np.diff(s["t_s"])[:, None]
-    assert np.abs(v).max() <= vmax + 1e-6
-    assert len(set(np.sign(s["det_J2"]))) == 1
-    held = [int(f[0]) - 1 for f in c["fixed"]]
-    assert np.ptp(rho[:, held], axis=0).max(initial=0) == 0.0
-    assert c["max_force_N"] == pytest.approx(np.abs(tau).max(), rel=1e-12)
-    return s
+def _check_csv(c, out):
+    """The case against its CSV (conftest.recheck_case), the sign of det(J2) kept at every pose."""
+    scenario = json.loads((out / "summary.json").read_text())["scenario"]
+    return recheck_case(c, out, scenario, consistent=True)
 
 
 @pytest.mark.parametrize("formulation", ["condensed", "lifted"])
 def test_global_short_trajectory_beats_or_matches_ppmp(tmp_path, formulation):
     d = _short()
-    d["cases"] = [{"method": "global", "fixed": ["31"]}, {"method": "ppmp", "fixed": ["31"], "initial": "given",
-                                                          "initial_rho1_m": [0.019, 0.182, 0.290]}]
+    d["cases"] = [{"method": "global", "fixed": ["31"]},
+                  {"method": "ppmp", "fixed": ["31"], "initial": "given", "initial_rho1_m": [0.019, 0.182, 0.290]},
+                  {"method": "ppmp", "fixed": ["31"], "singularity_guard": True}]
     d["solver"].update(formulation=formulation)
     out = tmp_path / "out"
     p = run_cli("run", write_yaml(tmp_path / "s.yaml", d), "--out", out, "--quiet")
     assert p.returncode == 0, p.stderr
-    g, pp = json.loads((out / "summary.json").read_text())["cases"]
+    g, *ppmps = json.loads((out / "summary.json").read_text())["cases"]
     assert g["status"] == "ok" and g["singularity_crossings"] == 0
     _check_csv(g, out)
-    if pp["singularity_crossings"] == 0 and pp["status"] == "ok":
+    for pp in ppmps:  # both PPMPs keep the sign of det(J2) on these poses: global is no worse than either
+        assert pp["status"] == "ok" and pp["singularity_crossings"] == 0, pp
         assert g["max_force_N"] <= pp["max_force_N"] + 1e-6
     st = g["stats"]
     assert st["formulation"] == formulation and st["build_s"] > 0 and st["starts"]

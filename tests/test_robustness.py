@@ -211,7 +211,10 @@ def _report_is_written_from_the_summary(out):
     assert f"`{best['case']}` ({best['method']}" in report
     ref = cases["ppmp-initial-pose_fixed-none"]
     assert f"(the method of [16]) gives {ref['max_force_N']:.1f} N" not in report  # no step 1 with nothing held
-    assert "**Every case succeeded** (4 cases" in report or "**Cases that did not succeed**" in report
+    if all(c["status"] == "ok" for c in cases.values()):
+        assert f"**Every case succeeded** ({len(cases)} cases" in report and "did not succeed" not in report
+    else:
+        assert "**Cases that did not succeed**" in report and "Every case succeeded" not in report
 
 
 def test_bad_jobs_is_one_line_and_status_2(tmp_path):
