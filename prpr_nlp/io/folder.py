@@ -160,7 +160,7 @@ def same_run(doc, scenario) -> str | None:
             doc.get("cases"), list):
         return "its summary.json is not a results summary"
     if doc["scenario"] != json.loads(json.dumps(scenario.to_dict())):
-        return "the results come from a different scenario (resolved scenarios differ)"
+        return "the results come from a different scenario: the resolved scenarios differ"
     if doc.get("inputs", {}) != scenario.inputs:
         changed = sorted(k for k in set(scenario.inputs) | set(doc.get("inputs") or {})
                          if (doc.get("inputs") or {}).get(k) != scenario.inputs.get(k))
