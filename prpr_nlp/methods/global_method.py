@@ -48,6 +48,7 @@ from ..evaluation.metrics import (
 from . import ppmp
 from .dp_initialiser import dp_paths, within_speed_limit
 from .lower_bound import lower_bound
+from .settings import GlobalSettings
 from .threads import solver_threads
 from .whole_trajectory import WholeTrajectoryNLP
 
@@ -81,7 +82,8 @@ def _check_timed(model, tr, F, rho1, scenario, margin, points):
         return None
     if singularity_crossings(steps["det_J2"]) or np.min(np.abs(steps["det_J2"])) < 0.5 * margin:
         return None
-    _, det = segment_forces(model, tr, F, rho1, np.arange(tr.n_poses - 1), scenario.solver["between_step_samples"])
+    samples = GlobalSettings.of(scenario).between_step_samples
+    _, det = segment_forces(model, tr, F, rho1, np.arange(tr.n_poses - 1), samples)
     if np.any(np.sign(det) != np.sign(steps["det_J2"][0])):
         return None
     force = max_force(steps)
@@ -95,14 +97,14 @@ def _check_timed(model, tr, F, rho1, scenario, margin, points):
 
 def _starts(scenario, case, model, tr, F, stats):
     """Candidate starts: (label, rho1 (N, 3), sign of det(J2) to keep)."""
-    s = scenario.solver
-    threads = solver_threads(s)
-    margin = s["guard_margin"]
+    s = GlobalSettings.of(scenario)
+    threads = solver_threads(s.threads)
+    margin = s.guard_margin
     t0 = time.perf_counter()
     out = []
-    relax = {} if s["lower_bound"] else None
+    relax = {} if s.lower_bound else None
     dp = dp_paths(model, tr, F, case.fixed, scenario.manipulator.stroke_m, scenario.manipulator.max_speed_m_s,
-                  s["dp_grid_m"], margin, threads, s["max_leg_swing_deg"], relax)
+                  s.dp_grid_m, margin, threads, s.max_leg_swing_deg, relax)
     stats["_relax"] = relax
     stats["dp_s"] = time.perf_counter() - t0
     stats["dp_N"] = {("+" if sg > 0 else "-"): v for sg, (_, v) in dp.items()}
@@ -112,7 +114,7 @@ def _starts(scenario, case, model, tr, F, stats):
     solver = ppmp.CACHE.get(model, case.fixed, scenario)
     pose0 = [(f"dp{'+' if sg > 0 else '-'}", rho1[0]) for sg, (rho1, _) in dp.items()]
     pose0.append(("initial-pose", ppmp.initial_pose_start(model, tr, F, scenario, {})))
-    if s["global_ppmp_step1"]:
+    if s.global_ppmp_step1:
         for guard in (False, True):
             pose0.append((f"step1{'-guard' if guard else ''}",
                           ppmp.step1_initial(solver, model, tr, F, scenario, case, guard, {})))
@@ -158,7 +160,7 @@ def _within_cap(model, tr, F, rho_1, rho_2, scenario, margin: float, cap: float,
         if res and res[0] <= cap:
             if along is not None:
                 t0 = time.perf_counter()
-                peak = float(segment_peaks(model, tr, F, r, scenario.solver["between_step_samples"])[0].max())
+                peak = float(segment_peaks(model, tr, F, r, GlobalSettings.of(scenario).between_step_samples)[0].max())
                 _CHECK_TIME[0] += time.perf_counter() - t0
                 if peak > along:
                     continue
@@ -191,13 +193,13 @@ _BUILT: list = []
 
 
 def _build(scenario, case, model, tr, F, extra=None, points: int | None = None) -> WholeTrajectoryNLP:
-    s = scenario.solver
-    points = s["segment_points"] if points is None else points
+    s = GlobalSettings.of(scenario)
+    points = s.segment_points if points is None else points
     _BUILT.append(WholeTrajectoryNLP(model, case.fixed, tr, F, scenario.manipulator.stroke_m,
-                              scenario.manipulator.max_speed_m_s, s["guard_margin"], s["formulation"],
-                              s["second_stage"],
-                              {"ipopt.max_iter": s["ipopt_max_iter"], "ipopt.max_wall_time": s["ipopt_max_wall_s"]},
-                              s["max_leg_swing_deg"], points, extra))
+                              scenario.manipulator.max_speed_m_s, s.guard_margin, s.formulation,
+                              s.second_stage,
+                              {"ipopt.max_iter": s.ipopt_max_iter, "ipopt.max_wall_time": s.ipopt_max_wall_s},
+                              s.max_leg_swing_deg, points, extra))
     return _BUILT[-1]
 
 
@@ -214,14 +216,14 @@ def _refine(scenario, case, model, tr, F, nlp, force, label, rho1, sg, stats):
     :func:`~prpr_nlp.results.max_force_between_steps` finds it) exceeds ``t`` by more
     than ``segment_tol``, add a point at the peak of each such segment and solve again,
     warm, from the last solution. Returns the last NLP and its verified solution."""
-    s = scenario.solver
-    margin = s["guard_margin"]
+    s = GlobalSettings.of(scenario)
+    margin = s.guard_margin
     passes, extra = [], (np.zeros(0, int), np.zeros(0))
-    for _ in range(s["segment_refine"]):
+    for _ in range(s.segment_refine):
         t0 = time.perf_counter()
-        peak, u, _ = segment_peaks(model, tr, F, rho1, s["between_step_samples"])
+        peak, u, _ = segment_peaks(model, tr, F, rho1, s.between_step_samples)
         _CHECK_TIME[0] += time.perf_counter() - t0
-        bad = np.flatnonzero(peak > force * (1 + s["segment_tol"]))
+        bad = np.flatnonzero(peak > force * (1 + s.segment_tol))
         entry = {"t_N": force, "between_N": float(peak.max()), "segments_above": int(bad.size)}
         passes.append(entry)
         if not bad.size:
@@ -258,11 +260,11 @@ def canonical_wrench(F) -> np.ndarray:
 
 def run_global(scenario, case, model, tr, F) -> Solution:
     F = canonical_wrench(F)
-    s = scenario.solver
-    margin = s["guard_margin"]
+    s = GlobalSettings.of(scenario)
+    margin = s.guard_margin
     _CHECK_TIME[0] = 0.0
     _BUILT.clear()
-    stats = {"dokr": 3 - len(case.fixed), "formulation": s["formulation"]}
+    stats = {"dokr": 3 - len(case.fixed), "formulation": s.formulation}
     starts = _starts(scenario, case, model, tr, F, stats)
     # stage 1 on the poses (the paper's problem); the segments come after, from its solution
     nlp = _build(scenario, case, model, tr, F, points=0)
@@ -284,7 +286,7 @@ def run_global(scenario, case, model, tr, F) -> Solution:
     tried, any_success = [], False
     stats["stage1_solve_s"] = 0.0
     best_score = scored[0][0] if scored else np.inf
-    for score, label, rho1, sg in scored[: s["global_refine"]]:
+    for score, label, rho1, sg in scored[: s.global_refine]:
         if score > REFINE_WITHIN * best_score:
             break  # far worse than the best start: its IPOPT solve rarely pays (often 30 s for nothing)
         if any_success and candidates and score >= min(c[0] for c in candidates) - 1e-9:
@@ -310,7 +312,7 @@ def run_global(scenario, case, model, tr, F) -> Solution:
     status = "ok" if any_success else _unsuccessful(tried[-1]["ipopt"] if tried else "not run")
     # ... and never above the best feasible, consistent start: the result is no worse than it
     best_start = min((c[0] for c in candidates if not c[1].startswith("ipopt[")), default=np.inf)
-    if s["segment_points"]:
+    if s.segment_points:
         # the segments: every one with segment_points interior points, solved warm from the
         # poses' optimum, then the refinement; a failure keeps the poses' solution, and says so
         nlp1 = _build(scenario, case, model, tr, F)
@@ -321,7 +323,7 @@ def run_global(scenario, case, model, tr, F) -> Solution:
                              "build_s": nlp1.build_s, "poses_N": force, "result_N": None if res is None else res[0]}
         if res is not None and st["success"]:
             nlp, force, label, rho1, sg = nlp1, res[0], f"segments[{label}]", r, res[1]
-            if s["segment_refine"]:
+            if s.segment_refine:
                 nlp, force, label, rho1, sg = _refine(scenario, case, model, tr, F, nlp, force, label, rho1, sg,
                                                       stats)
             # the starts measured at the final NLP's points: the cap of stage 2 below
@@ -335,7 +337,7 @@ def run_global(scenario, case, model, tr, F) -> Solution:
                  stage1_energy_J=energy(pose_table(model, tr, F, rho1)))
     message = f"best of {len(tried)} IPOPT solves and {len(starts)} starts: {label}" + (
         "" if any_success else " (best feasible solution kept: IPOPT converged from no start)")
-    if s["second_stage"] != "none":
+    if s.second_stage != "none":
         # Stage 2 refines a verified optimum within an iteration budget: its last iterate
         # is kept if it passes the same checks and keeps the force within the cap, and a
         # stage 2 that IPOPT did not solve shows in the status (the solution is still verified).
@@ -343,23 +345,23 @@ def run_global(scenario, case, model, tr, F) -> Solution:
         # feasible set no interior, and IPOPT's barrier then fails (negated seed wrench,
         # 21-31 held: the DP path was the best start, the cap equal to it, stage 2
         # Infeasible_Problem_Detected after 227 iterations; with the room, 190 iterations, 113.5 J)
-        cap = max(min(force * (1 + s["force_slack"]), max(force, best_start)), force * (1 + CAP_ROOM))
-        r2, _, st2 = nlp.solve(rho1, sg, stage=1, t_cap=cap, warm=True, max_iter=s["stage2_max_iter"])
+        cap = max(min(force * (1 + s.force_slack), max(force, best_start)), force * (1 + CAP_ROOM))
+        r2, _, st2 = nlp.solve(rho1, sg, stage=1, t_cap=cap, warm=True, max_iter=s.stage2_max_iter)
         t0 = time.perf_counter()
         along = None
         if nlp.n_segment_points:
             t1 = time.perf_counter()
-            peak1 = float(segment_peaks(model, tr, F, rho1, s["between_step_samples"])[0].max())
+            peak1 = float(segment_peaks(model, tr, F, rho1, s.between_step_samples)[0].max())
             _CHECK_TIME[0] += time.perf_counter() - t1
-            along = max(cap * (1 + s["segment_tol"]), peak1)
+            along = max(cap * (1 + s.segment_tol), peak1)
         r2, res2, lam = _within_cap(model, tr, F, rho1, r2, scenario, margin, cap, _points(nlp), along)
         e2 = None if res2 is None else energy(pose_table(model, tr, F, r2))
         # kept only if it improves stage 2's own objective
         keep = res2 is not None and (
-            _stage2_objective(model, tr, F, r2, s["second_stage"]) < _stage2_objective(model, tr, F, rho1,
-                                                                                       s["second_stage"]))
+            _stage2_objective(model, tr, F, r2, s.second_stage) < _stage2_objective(model, tr, F, rho1,
+                                                                                       s.second_stage))
         _CHECK_TIME[0] += time.perf_counter() - t0
-        stats["stage2"] = {"objective": s["second_stage"], "ipopt": st2["return_status"],
+        stats["stage2"] = {"objective": s.second_stage, "ipopt": st2["return_status"],
                            "iterations": st2["iterations"], "solve_s": st2["solve_s"],
                            "N": None if res2 is None else res2[0], "energy_J": e2, "kept": keep,
                            "step_toward_stage2": lam}
@@ -369,7 +371,7 @@ def run_global(scenario, case, model, tr, F) -> Solution:
             status = (f"budget reached (stage 2, {st2['return_status']}): best feasible solution kept"
                       if st2["return_status"] in BUDGET_STATUSES else
                       f"stage 2 failed ({st2['return_status']}): best feasible solution kept")
-        message += (f"; stage 2 ({s['second_stage']}, IPOPT {st2['return_status']} after {st2['iterations']} "
+        message += (f"; stage 2 ({s.second_stage}, IPOPT {st2['return_status']} after {st2['iterations']} "
                     f"iterations) {'kept' if keep else 'not kept: infeasible, above the force cap or no cheaper'}")
     stats["build_s"] = sum(n.build_s for n in _BUILT)
     _BUILT.clear()

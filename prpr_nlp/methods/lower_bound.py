@@ -14,6 +14,7 @@ import numpy as np
 
 from ..evaluation.feasibility import feasibility_violation
 from ..evaluation.metrics import max_force, pose_table
+from .settings import GlobalSettings
 from .whole_trajectory import WholeTrajectoryNLP
 
 #: The lower bound refines the poses whose grid value is within this factor of the largest,
@@ -38,8 +39,8 @@ def lower_bound(scenario, case, model, tr, F, relax, stats):
     subset's value is a relaxation too); the bound is the smaller of the two signs'.
     A local refinement of a grid value: not a certificate (see docs/whole_trajectory_evidence.md)."""
     t0 = time.perf_counter()
-    s = scenario.solver
-    margin = s["guard_margin"]
+    s = GlobalSettings.of(scenario)
+    margin = s.guard_margin
     lo, hi = scenario.manipulator.stroke_m
     per_sign = {}
     for sg, (grid_value, rho1, per_pose) in sorted(relax.items()):
@@ -50,7 +51,7 @@ def lower_bound(scenario, case, model, tr, F, relax, stats):
             nlp = WholeTrajectoryNLP(model, case.fixed, sub, F[S_], (lo, hi), scenario.manipulator.max_speed_m_s,
                                      margin, "condensed", "none",
                                      {"ipopt.max_iter": BOUND_MAX_ITER,
-                                      "ipopt.max_wall_time": min(s["ipopt_max_wall_s"], BOUND_WALL_S)},
+                                      "ipopt.max_wall_time": min(s.ipopt_max_wall_s, BOUND_WALL_S)},
                                      coupled=False)
             r, _, st = nlp.solve(rho1[S_], sg, stage=0, warm=True)
             steps = pose_table(model, sub, F[S_], r)
@@ -70,5 +71,5 @@ def lower_bound(scenario, case, model, tr, F, relax, stats):
         per_sign["+" if sg > 0 else "-"] = entry
     vals = [v["N"] for v in per_sign.values()]
     bound = None if not vals or None in vals else min(vals)
-    stats["lower_bound"] = {"grid_m": s["dp_grid_m"], "signs": per_sign, "s": time.perf_counter() - t0}
+    stats["lower_bound"] = {"grid_m": s.dp_grid_m, "signs": per_sign, "s": time.perf_counter() - t0}
     return bound

@@ -44,3 +44,31 @@ class PPMPSettings:
         return cls(step=step, step2=s["step2"], seed=s["seed"], multistart_points=s["multistart_points"],
                    local_searches=s["local_searches"], local_evaluations=s["local_evaluations"],
                    initial_pose_grid=s["initial_pose_grid"], threads=s["threads"])
+
+
+@dataclass(frozen=True)
+class GlobalSettings:
+    """Method ``global``: the whole-trajectory NLP, its initialiser, stage 2, the segment
+    points and the lower bound (docs/formulation.md, docs/whole_trajectory_evidence.md)."""
+
+    formulation: str  # "lifted" (tau2 variables, J2^T tau2 = F) or "condensed" (tau2 = J2^-T F)
+    dp_grid_m: float  # cell of the dynamic-programming initialiser
+    second_stage: str  # "energy", "tau2" or "none"
+    force_slack: float  # stage 2 keeps the max force within (1 + slack) of stage 1's
+    ipopt_max_iter: int  # IPOPT budget of a stage-1 solve
+    global_refine: int  # starts refined by IPOPT at most
+    global_ppmp_step1: bool  # also start from the PPMP's step 1
+    stage2_max_iter: int  # IPOPT budget of stage 2
+    ipopt_max_wall_s: float  # a wall-time safety net per IPOPT solve
+    max_leg_swing_deg: float  # largest turn of a distal leg between two poses
+    guard_margin: float  # s det(J2) >= guard_margin at every pose
+    between_step_samples: int  # samples of each segment in the checks
+    segment_points: int  # interior points per segment in the epigraph (0: the poses only)
+    segment_refine: int  # passes of refinement at the segments' peaks
+    segment_tol: float  # relative excess a segment may have before it is refined
+    lower_bound: bool  # compute the uncoupled lower bound
+    threads: int  # parallel evaluations (0: automatic)
+
+    @classmethod
+    def of(cls, scenario) -> "GlobalSettings":
+        return cls(**{f: scenario.solver[f] for f in cls.__dataclass_fields__})
