@@ -149,8 +149,8 @@ def test_resume_refuses_another_scenario(tmp_path):
     d["wrench"]["force_N"] = 50
     p = run_cli("run", write_yaml(tmp_path / "b.yaml", d), "--resume", out)
     assert p.returncode == 2
-    assert p.stderr.strip() == (f"error: --resume: the results come from a different scenario (resolved scenarios "
-                                f"differ), got {str(out)!r}")
+    assert p.stderr.strip() == (f"error: --resume: the results come from a different scenario: the resolved "
+                                f"scenarios differ, got {str(out)!r}")
     p = run_cli("run", write_yaml(tmp_path / "b.yaml", d), "--resume", tmp_path / "nowhere")
     assert p.returncode == 2 and "no readable summary.json" in p.stderr
     assert not (tmp_path / "nowhere").exists()
