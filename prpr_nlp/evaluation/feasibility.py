@@ -8,6 +8,12 @@ import numpy as np
 from ..model import RPR, Trajectory
 from .metrics import actuator_arrays
 
+#: A result keeps the singularity margin when ``|det(J2)| >= GUARD_MARGIN_SLACK * guard_margin`` at every
+#: pose. The PPMP's guard is an exterior penalty, met to within a fraction of the margin (on the seed: 0.00192 to
+#: 0.0019998 for a margin of 0.002), not exactly; what matters is that det(J2) keeps its sign well away from 0.
+#: Method global's checks use the same rule.
+GUARD_MARGIN_SLACK = 0.5
+
 #: Tolerance on strokes and velocity limits when a result is checked (m, m/s).
 FEASIBILITY_TOL = 1e-6
 

@@ -34,7 +34,7 @@ import time
 import numpy as np
 
 from ..evaluation.case_result import Solution
-from ..evaluation.feasibility import feasibility_violation
+from ..evaluation.feasibility import GUARD_MARGIN_SLACK, feasibility_violation
 from ..evaluation.metrics import (
     actuator_arrays,
     energy,
@@ -80,7 +80,7 @@ def _check_timed(model, tr, F, rho1, scenario, margin, points):
     man = scenario.manipulator
     if feasibility_violation(steps, tr, man.stroke_m, man.max_speed_m_s, model.manipulator) is not None:
         return None
-    if singularity_crossings(steps["det_J2"]) or np.min(np.abs(steps["det_J2"])) < 0.5 * margin:
+    if singularity_crossings(steps["det_J2"]) or np.min(np.abs(steps["det_J2"])) < GUARD_MARGIN_SLACK * margin:
         return None
     samples = GlobalSettings.of(scenario).between_step_samples
     _, det = segment_forces(model, tr, F, rho1, np.arange(tr.n_poses - 1), samples)

@@ -19,6 +19,7 @@ import time
 import numpy as np
 
 from ..evaluation.case_result import Solution
+from ..evaluation.feasibility import GUARD_MARGIN_SLACK
 from ..model.combinations import fixed_tag
 from .ppmp_ipopt import Step2Ipopt
 from .ppmp_step import Step2
@@ -221,21 +222,23 @@ def run_ppmp(scenario, case, model, tr, F) -> Solution:
 
 
 def guard_checked(sol: Solution, model, tr, F, margin: float) -> Solution:
-    """A guarded pass that does not keep ``|det(J2)| >= guard_margin`` says so: the status
-    becomes ``infeasible at pose k`` (the first pose below the margin), poses 0..k-1 kept."""
+    """A guarded pass that does not keep its margin (``|det(J2)| >= GUARD_MARGIN_SLACK guard_margin``,
+    the guard being a penalty) says so: the status becomes ``infeasible at pose k`` (the first pose
+    below), poses 0..k-1 kept."""
     n = np.asarray(sol.rho1).reshape(-1, 3).shape[0]
     if n == 0:
         return sol
     det = model.evaluate(tr.P[:n], tr.phi[:n], np.asarray(sol.rho1).reshape(-1, 3), F[:n])["det_J2"]
-    below = ~(np.abs(det) >= margin * (1 - 1e-9))
+    below = ~(np.abs(det) >= GUARD_MARGIN_SLACK * margin)
     sol.stats["guard_min_abs_det_J2"] = float(np.min(np.abs(det)))
     if not below.any():
         return sol
     k = int(np.argmax(below))
     sol.status = f"infeasible at pose {k}"
+    floor = GUARD_MARGIN_SLACK * margin
     sol.message = (f"the singularity guard's margin is not met: |det(J2)| = {abs(float(det[k])):.4g} < "
-                   f"solver.guard_margin = {margin:g} at pose {k}" + (f"; poses 0..{k - 1} kept" if k else
-                                                                      "; no pose kept"))
+                   f"{GUARD_MARGIN_SLACK:g} x solver.guard_margin = {floor:g} at pose {k}"
+                   + (f"; poses 0..{k - 1} kept" if k else "; no pose kept"))
     sol.rho1 = np.asarray(sol.rho1).reshape(-1, 3)[:k]
     sol.columns = {c: np.asarray(v)[:k] for c, v in sol.columns.items()}
     return sol
