@@ -7,7 +7,6 @@ prpr_nlp run`` only adds argument parsing, progress lines, signals and exit code
 from __future__ import annotations
 
 import copy
-from importlib import resources
 from pathlib import Path
 
 from . import interrupt
@@ -43,12 +42,9 @@ def configs_dir() -> Path:
     >>> (prpr_nlp.configs_dir() / "spiral.yaml").is_file()
     True
     """
-    try:
-        found = Path(str(resources.files("prpr_nlp.configs")))
-        if (found / "spiral.yaml").is_file():
-            return found
-    except ModuleNotFoundError:
-        pass
+    installed = Path(__file__).resolve().parent / "configs"  # pip install: configs/ ships as prpr_nlp/configs
+    if (installed / "spiral.yaml").is_file():
+        return installed
     return Path(__file__).resolve().parents[1] / "configs"  # a source checkout on sys.path
 
 

@@ -345,6 +345,9 @@ def run_global(scenario, case, model, tr, F) -> Solution:
         # feasible set no interior, and IPOPT's barrier then fails (negated seed wrench,
         # 21-31 held: the DP path was the best start, the cap equal to it, stage 2
         # Infeasible_Problem_Detected after 227 iterations; with the room, 190 iterations, 113.5 J)
+        # So the result may exceed stage 1's force, and the best start's, by CAP_ROOM relative at
+        # most (0.0004 N at 387 N): held to the cap itself, no step back from stage 2 passes, and
+        # stage 2 is lost (seed: 21-31 held, 202 J instead of 113 J).
         cap = max(min(force * (1 + s.force_slack), max(force, best_start)), force * (1 + CAP_ROOM))
         r2, _, st2 = nlp.solve(rho1, sg, stage=1, t_cap=cap, warm=True, max_iter=s.stage2_max_iter)
         t0 = time.perf_counter()
