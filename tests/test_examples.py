@@ -54,5 +54,9 @@ def test_every_config_runs(config, tmp_path):
 def test_configs_are_found_from_the_package():
     assert (prpr_nlp.configs_dir() / "spiral.yaml").is_file()
     assert (prpr_nlp.configs_dir() / "quickstart.yaml").is_file()
+    # from elsewhere (the installed package, where pip put it): the same files as the checkout's configs/
     p = subprocess.run([sys.executable, "-m", "prpr_nlp", "configs"], capture_output=True, text=True, cwd="/")
-    assert p.returncode == 0 and Path(p.stdout.strip()) == prpr_nlp.configs_dir()
+    assert p.returncode == 0, p.stderr
+    found = Path(p.stdout.strip())
+    for f in (ROOT / "configs").glob("*.yaml"):
+        assert (found / f.name).read_bytes() == f.read_bytes(), f.name
