@@ -113,6 +113,17 @@ def finish(ax, fig):
     fig.tight_layout()
 
 
+def figure_legend(fig, axes, ncol: int) -> None:
+    """One legend below the figure for every axes' entries, each label once."""
+    handles, labels = [], []
+    for ax in axes:
+        for h, lab in zip(*ax.get_legend_handles_labels()):
+            if lab not in labels:
+                handles.append(h)
+                labels.append(lab)
+    fig.legend(handles, labels, loc="outside lower center", ncol=min(ncol, max(len(labels), 1)), fontsize="small")
+
+
 def step_mid(t):
     return lambda k: 0.5 * (t[k] + t[k + 1])
 

@@ -9,6 +9,7 @@ import numpy as np
 from ...model import RPR
 from ...model.combinations import DOKR_COMBINATIONS, fixed_tag
 from ..paper import TABLE1, differences_from_seed
+from .common import figure_legend
 
 #: Bar series in a fixed order, which gives each its colour.
 SERIES_ORDER = ("evaluate (3-RPR)", "evaluate", "ppmp-initial-pose", "ppmp", "ppmp, given start", "global",
@@ -103,13 +104,7 @@ def comparison_figure(run):
         ax.set_title(f"{what} per combination and method")
     if "3-RPR" in paper_rows:
         axes[1].set_title("Energy per combination and method\n(3-RPR: the paper's 666 J repeats its force, a misprint)")
-    handles, labels = [], []
-    for ax in axes:
-        for h, lab in zip(*ax.get_legend_handles_labels()):
-            if lab not in labels:
-                handles.append(h)
-                labels.append(lab)
-    fig.legend(handles, labels, loc="outside lower center", ncol=min(4, max(len(labels), 1)), fontsize="small")
+    figure_legend(fig, axes, 4)
     differs = differences_from_seed(run.scenario)
     name = run.scenario.get("name", "")
     if differs:

@@ -12,7 +12,7 @@ import numpy as np
 from ...io.folder import geometry_of, stroke_of
 from ...model import PRPR, Model
 from ...model.combinations import fixed_tag, free_indices
-from .common import ACTUATORS, describe, nrows, pose_inputs
+from .common import ACTUATORS, describe, figure_legend, nrows, pose_inputs
 
 _MARKERS = ("o", "s", "^", "D", "v", "P", "X", "*")
 _MARKER_COLOURS = ("orange", "magenta", "cyan", "white", "lime", "tomato", "gold", "pink")
@@ -159,7 +159,7 @@ def landscape_figure(run, fixed, poses=None, n1: int = 401, n2: int = 141):
         held_txt = ", ".join(f"{_NAMES[i]} = {base[i]:.3f} m" for i in range(3) if i not in free)
         ax.set_title(f"pose k = {k} (t = {steps['t_s'][k]:.2f} s)\n{held_txt}", fontsize="medium", pad=10)
         ax.grid(True, alpha=0.3)
-    _legend(fig, axes)
+    figure_legend(fig, axes, 3)
     if cs is not None:
         cb = fig.colorbar(cs, ax=list(axes), shrink=0.9, pad=0.02)
         cb.set_ticks(np.arange(math.ceil(vmin * 2) / 2, vmax + 1e-9, 0.5))
@@ -168,16 +168,6 @@ def landscape_figure(run, fixed, poses=None, n1: int = 401, n2: int = 141):
     fig.suptitle(f"Objective $\\tau^T\\tau$ (all six forces) with {fixed_tag(fixed)} held ({len(free)}-DOKR)"
                  f"{sep}held lengths of {describe(primary)}")
     return fig
-
-
-def _legend(fig, axes) -> None:
-    handles, labels = [], []
-    for ax in axes:
-        for h, lab in zip(*ax.get_legend_handles_labels()):
-            if lab not in labels:
-                handles.append(h)
-                labels.append(lab)
-    fig.legend(handles, labels, loc="outside lower center", ncol=min(3, max(len(labels), 1)), fontsize="small")
 
 
 __all__ = ["default_poses", "landscape_figure", "primary_case"]
