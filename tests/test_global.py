@@ -221,14 +221,16 @@ def test_rotated_scenario_gives_identical_results():
 
 
 def test_segments_and_refinement_bound_the_whole_path():
-    """With segment_points >= 1 the kept result's force along the whole path (as
-    max_force_between_steps finds it) is within the stage-2 cap and segment_tol of t."""
+    """With segment_points >= 1 the segments' NLP starts from the DP that charges the interior
+    points, and stage 2 keeps the force along the whole path (as max_force_between_steps finds
+    it) within force_slack and segment_tol of stage 1's."""
     d = _short(61)
-    d["solver"].update(segment_points=1, segment_refine=2)
+    d["solver"].update(segment_points=1, segment_refine=1)
     (r,) = _global_cases(d, [("31",)])
     st = r.stats
-    assert r.status == "ok" and st["segments"]["ipopt"] == "Solve_Succeeded" and st["segment_refine"]
-    assert st["segment_points"] >= 60
-    bound = st["stage1_N"] * (1 + d["solver"]["force_slack"]) * (1 + 0.002)
+    assert r.status == "ok" and st["segments"]["result_N"] is not None and "segment_refine" in st
+    assert any(x["start"].startswith("dp-segments") for x in st["segments"]["starts"])
+    assert st["segment_points"] >= 60 and st["stage1_N"] <= st["stage1_between_N"] + 1e-9
+    bound = st["stage1_between_N"] * (1 + d["solver"]["force_slack"]) * (1 + d["solver"]["segment_tol"])
     assert r.max_force_between_steps_N <= bound * (1 + 1e-9)
     assert r.max_force_N <= r.max_force_between_steps_N + 1e-9

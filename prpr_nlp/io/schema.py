@@ -166,11 +166,13 @@ SOLVER_KEYS = {
     # global: interior points per segment between poses where |tau| <= t too (0: at the poses only,
     # the paper's problem), and passes of mesh refinement adding a point at the peak of every
     # segment whose between-pose force exceeds t by more than segment_tol (only with segment_points
-    # >= 1). Default 0, by measurement: on the seed, none fixed, 1 point and 3 passes bound the
-    # whole path at 263.8 N (poses only: 264.1 N between poses) for 250 N at the poses and 2.3
-    # times the energy (docs/whole_trajectory_evidence.md)
+    # >= 1). segment_points default 0 (the paper's problem); with 1, started from the DP that charges
+    # the interior points too, the seed's none fixed is bounded along the whole path at 249.9 N (poses
+    # only: 264.1 N between poses) for 247.4 N at the poses. segment_refine default 0, by measurement:
+    # from that start a pass at the peaks ran out of its 500 iterations (100 s) and was discarded
+    # (docs/whole_trajectory_evidence.md)
     "segment_points": (number(integer=True, nonneg=True, hi=50), 0),
-    "segment_refine": (number(integer=True, nonneg=True, hi=20), 3),
+    "segment_refine": (number(integer=True, nonneg=True, hi=20), 0),
     "segment_tol": (number(nonneg=True, hi=1.0), 0.002),
     # global: the problem without coupling between poses, its value in stats (lower_bound_N, gap)
     "lower_bound": (boolean, True),

@@ -35,6 +35,7 @@ import numpy as np
 
 from ..model import Model
 from ..model.combinations import free_indices
+from ..model.trajectory import Trajectory
 
 
 def cost_function(model: Model, stroke) -> ca.Function:
@@ -259,3 +260,34 @@ def within_speed_limit(rho1: np.ndarray, dt: np.ndarray, max_speed: float, fixed
             r = max_speed * dt[k - 1]
             out[k, i] = min(max(rho1[k, i], out[k - 1, i] - r), out[k - 1, i] + r)
     return out
+
+
+def subdivided(tr, F, parts: int):
+    """The trajectory and wrench with every segment cut into ``parts`` straight pieces:
+    pose, wrench and time interpolated linearly between consecutive poses, as the NLP's
+    segment points and :func:`~prpr_nlp.evaluation.metrics.max_force_between_steps` take
+    them. Pose ``k`` of ``tr`` is pose ``parts * k`` of the result."""
+    N = tr.n_poses
+    k = np.append(np.repeat(np.arange(N - 1), parts), N - 2)
+    u = np.append(np.tile(np.arange(parts) / parts, N - 1), 1.0)
+    lerp = lambda X: X[k] * (1 - u)[:, None] + X[k + 1] * u[:, None]
+    fine = Trajectory(P=lerp(tr.P), phi=lerp(tr.phi[:, None])[:, 0], tangent=lerp(tr.tangent),
+                      t=lerp(tr.t[:, None])[:, 0])
+    return fine, lerp(np.asarray(F, float))
+
+
+def segment_dp_paths(model: Model, tr, F, fixed, stroke, max_speed: float, cell: float, margin: float,
+                     parts: int, threads: int = 1, max_leg_swing_deg: float = 90.0):
+    """:func:`dp_paths` on the trajectory :func:`subdivided` into ``parts`` pieces a
+    segment, read back at the poses: ``{sign: (rho1 (N, 3), value)}``, ``value`` the
+    largest force at the poses and at the ``parts - 1`` interior points of every segment
+    the DP charged.
+
+    The DP at the poses alone finds paths that place a steep change of the force
+    between two poses (seed, none fixed: 243.4 N at the poses, 264 N between them after
+    IPOPT), and the NLP started there stays in that basin; charging the interior points
+    too gives a path whose largest force along the whole path is within 0.1 % of the
+    largest at the poses (248.9 N and 249.1 N)."""
+    fine, F_fine = subdivided(tr, F, parts)
+    out = dp_paths(model, fine, F_fine, fixed, stroke, max_speed, cell, margin, threads, max_leg_swing_deg)
+    return {s: (rho1[::parts], value) for s, (rho1, value) in out.items()}

@@ -46,11 +46,11 @@ from ..evaluation.metrics import (
     singularity_crossings,
 )
 from . import ppmp
-from .dp_initialiser import dp_paths, within_speed_limit
+from .dp_initialiser import dp_paths, segment_dp_paths, within_speed_limit
 from .lower_bound import lower_bound
 from .settings import GlobalSettings
 from .threads import solver_threads
-from .whole_trajectory import WholeTrajectoryNLP
+from .whole_trajectory import WholeTrajectoryNLP, verdict
 
 #: Starts refined by IPOPT: the best, and the next ones whose own max force is within this factor of it.
 REFINE_WITHIN = 1.2
@@ -106,6 +106,14 @@ def _starts(scenario, case, model, tr, F, stats):
     dp = dp_paths(model, tr, F, case.fixed, scenario.manipulator.stroke_m, scenario.manipulator.max_speed_m_s,
                   s.dp_grid_m, margin, threads, s.max_leg_swing_deg, relax)
     stats["_relax"] = relax
+    if s.segment_points:  # starts for the segments' NLP (run_global), the interior points charged too
+        seg = segment_dp_paths(model, tr, F, case.fixed, scenario.manipulator.stroke_m,
+                               scenario.manipulator.max_speed_m_s, s.dp_grid_m, margin, s.segment_points + 1,
+                               threads, s.max_leg_swing_deg)
+        stats["_segment_starts"] = [
+            (f"dp-segments{'+' if sg > 0 else '-'}",
+             within_speed_limit(rho1, tr.dt, scenario.manipulator.max_speed_m_s, case.fixed), sg)
+            for sg, (rho1, _) in sorted(seg.items(), key=lambda kv: kv[1][1])]
     stats["dp_s"] = time.perf_counter() - t0
     stats["dp_N"] = {("+" if sg > 0 else "-"): v for sg, (_, v) in dp.items()}
     for sg, (rho1, _) in sorted(dp.items(), key=lambda kv: kv[1][1]):
@@ -169,7 +177,8 @@ def _within_cap(model, tr, F, rho_1, rho_2, scenario, margin: float, cap: float,
 
 
 #: IPOPT verdicts that mean a budget ran out rather than a failure of the problem.
-BUDGET_STATUSES = ("Maximum_Iterations_Exceeded", "Maximum_WallTime_Exceeded", "Maximum_CpuTime_Exceeded")
+BUDGET_STATUSES = ("Maximum_Iterations_Exceeded", "Maximum_WallTime_Exceeded", "Maximum_CpuTime_Exceeded",
+                   "Restoration_Stalled")  # whole_trajectory.RESTORATION_ITER_CAP: a budget of ours
 
 
 def _unsuccessful(ipopt_status: str) -> str:
@@ -237,7 +246,7 @@ def _refine(scenario, case, model, tr, F, nlp, force, label, rho1, sg, stats):
         nlp2 = _build(scenario, case, model, tr, F, extra)
         r, _, st = nlp2.solve(rho1, sg, stage=0, warm=True)
         res = _check(model, tr, F, r, scenario, margin, _points(nlp2))
-        entry.update(ipopt=st["return_status"], iterations=st["iterations"], solve_s=st["solve_s"],
+        entry.update(ipopt=verdict(st), iterations=st["iterations"], solve_s=st["solve_s"],
                      build_s=nlp2.build_s, points=nlp2.n_segment_points, result_N=None if res is None else res[0])
         stats["stage1_solve_s"] += st["solve_s"]
         if res is None or not st["success"]:
@@ -295,7 +304,7 @@ def run_global(scenario, case, model, tr, F) -> Solution:
         res = _check(model, tr, F, r, scenario, margin, pts)
         any_success |= st["success"]
         stats["stage1_solve_s"] += st["solve_s"]
-        tried.append({"start": label, "start_N": score, "ipopt": st["return_status"],
+        tried.append({"start": label, "start_N": score, "ipopt": verdict(st),
                       "iterations": st["iterations"], "solve_s": st["solve_s"],
                       "result_N": None if res is None else res[0]})
         if res:
@@ -312,17 +321,33 @@ def run_global(scenario, case, model, tr, F) -> Solution:
     status = "ok" if any_success else _unsuccessful(tried[-1]["ipopt"] if tried else "not run")
     # ... and never above the best feasible, consistent start: the result is no worse than it
     best_start = min((c[0] for c in candidates if not c[1].startswith("ipopt[")), default=np.inf)
+    segment_starts = stats.pop("_segment_starts", [])
     if s.segment_points:
         # the segments: every one with segment_points interior points, solved warm from the
-        # poses' optimum, then the refinement; a failure keeps the poses' solution, and says so
+        # segment-aware DP paths and from the poses' optimum, the best first; then the
+        # refinement. A failure keeps the poses' solution, and says so.
         nlp1 = _build(scenario, case, model, tr, F)
-        r, _, st = nlp1.solve(rho1, sg, stage=0, warm=True)
-        res = _check(model, tr, F, r, scenario, margin, _points(nlp1))
-        stats["stage1_solve_s"] += st["solve_s"]
-        stats["segments"] = {"ipopt": st["return_status"], "iterations": st["iterations"], "solve_s": st["solve_s"],
-                             "build_s": nlp1.build_s, "poses_N": force, "result_N": None if res is None else res[0]}
-        if res is not None and st["success"]:
-            nlp, force, label, rho1, sg = nlp1, res[0], f"segments[{label}]", r, res[1]
+        pts1 = _points(nlp1)
+        seeds = []
+        for lab, r0, sg0 in [*segment_starts, (label, rho1, sg)]:
+            chk = _check(model, tr, F, r0, scenario, margin, pts1)
+            if chk:
+                seeds.append((chk[0], lab, r0, chk[1]))
+        seeds.sort(key=lambda c: c[0])
+        tried_seg, found = [], None
+        for score, lab, r0, sg0 in seeds[: s.global_refine]:
+            r, _, st = nlp1.solve(r0, sg0, stage=0, warm=True, monotone=True)
+            res = _check(model, tr, F, r, scenario, margin, pts1)
+            stats["stage1_solve_s"] += st["solve_s"]
+            tried_seg.append({"start": lab, "start_N": score, "ipopt": verdict(st),
+                              "iterations": st["iterations"], "solve_s": st["solve_s"],
+                              "result_N": None if res is None else res[0]})
+            if res is not None and st["success"] and (found is None or res[0] < found[0]):
+                found = (res[0], f"segments[{lab}]", r, res[1])
+        stats["segments"] = {"starts": tried_seg, "build_s": nlp1.build_s, "poses_N": force,
+                             "result_N": None if found is None else found[0]}
+        if found is not None:
+            nlp, (force, label, rho1, sg) = nlp1, found
             if s.segment_refine:
                 nlp, force, label, rho1, sg = _refine(scenario, case, model, tr, F, nlp, force, label, rho1, sg,
                                                       stats)
@@ -356,7 +381,9 @@ def run_global(scenario, case, model, tr, F) -> Solution:
             t1 = time.perf_counter()
             peak1 = float(segment_peaks(model, tr, F, rho1, s.between_step_samples)[0].max())
             _CHECK_TIME[0] += time.perf_counter() - t1
-            along = max(cap * (1 + s.segment_tol), peak1)
+            stats["stage1_between_N"] = peak1
+            # the path's maximum may rise as the poses' may: by the cap's room over stage 1, and segment_tol
+            along = peak1 * (cap / force) * (1 + s.segment_tol)
         r2, res2, lam = _within_cap(model, tr, F, rho1, r2, scenario, margin, cap, _points(nlp), along)
         e2 = None if res2 is None else energy(pose_table(model, tr, F, r2))
         # kept only if it improves stage 2's own objective
@@ -364,6 +391,7 @@ def run_global(scenario, case, model, tr, F) -> Solution:
             _stage2_objective(model, tr, F, r2, s.second_stage) < _stage2_objective(model, tr, F, rho1,
                                                                                        s.second_stage))
         _CHECK_TIME[0] += time.perf_counter() - t0
+        st2["return_status"] = verdict(st2)
         stats["stage2"] = {"objective": s.second_stage, "ipopt": st2["return_status"],
                            "iterations": st2["iterations"], "solve_s": st2["solve_s"],
                            "N": None if res2 is None else res2[0], "energy_J": e2, "kept": keep,

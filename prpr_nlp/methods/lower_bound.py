@@ -15,7 +15,7 @@ import numpy as np
 from ..evaluation.feasibility import feasibility_violation
 from ..evaluation.metrics import max_force, pose_table
 from .settings import GlobalSettings
-from .whole_trajectory import WholeTrajectoryNLP
+from .whole_trajectory import WholeTrajectoryNLP, verdict
 
 #: The lower bound refines the poses whose grid value is within this factor of the largest,
 #: in up to BOUND_ROUNDS rounds.
@@ -58,7 +58,7 @@ def lower_bound(scenario, case, model, tr, F, relax, stats):
             ok = (st["success"] and np.all(np.isfinite(steps["det_J2"]))
                   and np.all(sg * steps["det_J2"] >= margin - 1e-6)
                   and feasibility_violation(steps, sub, (lo, hi), np.inf, model.manipulator) is None)
-            entry.update(ipopt=st["return_status"], iterations=entry.get("iterations", 0) + st["iterations"],
+            entry.update(ipopt=verdict(st), iterations=entry.get("iterations", 0) + st["iterations"],
                          poses_refined=int(S_.size))
             if not ok:
                 entry["N"] = None

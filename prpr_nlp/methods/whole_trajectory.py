@@ -66,8 +66,17 @@ def pose_function(model: Model, lifted: bool) -> ca.Function:
 #: Smoothing of |work| in the energy objective (J per actuator and step).
 ENERGY_EPS_J = 1e-2
 
+#: Successive iterations IPOPT may spend in its restoration phase before it gives up (IPOPT:
+#: 3,000,000). The one solve seen to take 15 times the median (sweep_platform, 0.06 m platform,
+#: 21 held, from the DP path) entered the restoration phase at iteration 46 and stayed there,
+#: 500 iterations in 87 s at three times the usual cost each; no solve on the seed enters it.
+#: Capped at 150, that solve ends at iteration 207. Not lower: IPOPT proves an infeasible
+#: problem in its restoration phase (tests/scenarios/speed_too_low.yaml: 108 successive
+#: iterations, then Infeasible_Problem_Detected), and at 50 it said Restoration_Stalled instead.
+RESTORATION_ITER_CAP = 150
+
 IPOPT_DEFAULTS = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-8,
-                  "ipopt.mu_strategy": "adaptive", "expand": True,
+                  "ipopt.mu_strategy": "adaptive", "expand": True, "ipopt.max_resto_iter": RESTORATION_ITER_CAP,
                   # a larger first MUMPS workspace: reallocating it mid-solve cost tens of seconds
                   "ipopt.mumps_mem_percent": 5000}
 #: Warm start: a small barrier parameter and bound push, so that IPOPT stays near the
@@ -80,7 +89,17 @@ IPOPT_WARM = {"ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-5, "ipop
 #: Stage 2 starts at a stage-1 optimum with many limits active; IPOPT's adaptive barrier
 #: update then crawls (seen: no convergence in 1,000 iterations, 214 J), the monotone
 #: (Fiacco-McCormick) one converges (242 iterations, 137 J; none fixed, seed spiral).
-IPOPT_STAGE2 = {"ipopt.mu_strategy": "monotone"}
+#: The segments' stage 1 uses it too: from the segment-aware DP path, the adaptive update
+#: raised the barrier to 1e-2 and walked off the path's basin (311 N after 29 iterations
+#: from 249 N), the monotone one converged in 47 (246 N; seed, none fixed, one point a segment).
+IPOPT_MONOTONE = {"ipopt.mu_strategy": "monotone"}
+
+
+def verdict(stats: dict) -> str:
+    """IPOPT's return status of a :meth:`WholeTrajectoryNLP.solve`, or ``Restoration_Stalled``
+    when it hit :data:`RESTORATION_ITER_CAP` (IPOPT reports that as
+    ``Maximum_Iterations_Exceeded``): a failure to make progress, not a budget."""
+    return "Restoration_Stalled" if stats.get("restoration_stalled") else stats["return_status"]
 
 
 def segment_grid(n_poses: int, points: int, extra=None):
@@ -224,12 +243,12 @@ class WholeTrajectoryNLP:
         self.constraint_groups = [(name, int(gg.shape[0])) for name, gg, _, _ in c.groups]
         self.build_s = time.perf_counter() - t0
 
-    def solver(self, warm: bool, max_iter: int | None = None, stage2: bool = False) -> ca.Function:
+    def solver(self, warm: bool, max_iter: int | None = None, monotone: bool = False) -> ca.Function:
         """The IPOPT ``nlpsol``, created once per option set and reused for every start."""
-        key = (warm, max_iter, stage2)
+        key = (warm, max_iter, monotone)
         if key not in self._solvers:
             t0 = time.perf_counter()
-            opts = {**IPOPT_DEFAULTS, **(IPOPT_WARM if warm else {}), **(IPOPT_STAGE2 if stage2 else {}),
+            opts = {**IPOPT_DEFAULTS, **(IPOPT_WARM if warm else {}), **(IPOPT_MONOTONE if monotone else {}),
                     **self.ipopt_options}
             if max_iter is not None:
                 opts["ipopt.max_iter"] = max_iter
@@ -267,11 +286,12 @@ class WholeTrajectoryNLP:
         return rho1
 
     def solve(self, rho1_start, sign: float, stage: int = 0, t_cap: float = 1e9, warm: bool = False,
-              max_iter: int | None = None):
+              max_iter: int | None = None, monotone: bool | None = None):
         """Solve from a start; returns ``(rho1 (N, 3), t, stats)``. ``stats['success']``
         is IPOPT's verdict; the last iterate is returned even when IPOPT failed, so that
-        the caller can check it and keep the best feasible one."""
-        solver = self.solver(warm, max_iter, stage2=stage == 1)
+        the caller can check it and keep the best feasible one. ``monotone`` (default:
+        stage 2 only) selects IPOPT's monotone barrier update (:data:`IPOPT_MONOTONE`)."""
+        solver = self.solver(warm, max_iter, stage == 1 if monotone is None else monotone)
         nf, nh, N = self._n
         t0 = time.perf_counter()
         x0 = self.start_vector(rho1_start)
@@ -287,5 +307,9 @@ class WholeTrajectoryNLP:
         w = np.asarray(sol["x"]).ravel()
         stats = {"success": bool(st.get("success", False)), "return_status": st.get("return_status", ""),
                  "iterations": int(st.get("iter_count", 0)), "solve_s": wall}
+        # IPOPT reports the restoration cap as Maximum_Iterations_Exceeded: tell it from the budget
+        budget = max_iter if max_iter is not None else self.ipopt_options.get("ipopt.max_iter", 3000)
+        stats["restoration_stalled"] = (stats["return_status"] == "Maximum_Iterations_Exceeded"
+                                        and stats["iterations"] < budget)
         # IPOPT relaxes bounds by 1e-8 (bound_relax_factor): put the base lengths back on their stroke
         return np.clip(self.rho1_of(w), *self.stroke), float(w[nf * N + nh]), stats
