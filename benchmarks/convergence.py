@@ -45,6 +45,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from run import OUT, machine  # noqa: E402  (benchmarks/run.py: the results folder, the machine line)
 
+from prpr_nlp.methods.global_method import REFINE_WITHIN  # noqa: E402
 from prpr_nlp.model.combinations import DOKR_COMBINATIONS, fixed_tag  # noqa: E402
 
 CONFIG = ROOT / "configs" / "spiral.yaml"
@@ -153,72 +154,90 @@ def _num(v) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
 
 
+def _series_text(study: str, values: tuple, series: list[list], moves: list) -> str:
+    """One combination of one study: its optimum per setting, and how far it moves between the finest two."""
+    tag = series[0][2]
+    val = lambda r, h: r[COL[h]]
+    measured = [r for r in series if _num(val(r, "stage1_N"))]
+    seq = ", ".join(f"{r[1]}: {val(r, 'stage1_N'):.2f}" if r in measured else f"{r[1]}: {val(r, 'status')}"
+                    for r in series)
+    text = f"`{tag}` ({seq} N)"
+    last_two = [r for r in measured if r[1] in values[-2:]]
+    if len(last_two) == 2:
+        a, b = last_two
+        d = val(b, "stage1_N") - val(a, "stage1_N")
+        rel = d / val(a, "stage1_N")
+        moves.append((abs(rel), study, tag, d, rel))
+        text += (f": the finest two move it by {d:+.2f} N ({100 * rel:+.2f} %), "
+                 f"{'settled' if abs(rel) <= SETTLED else 'still moving'}")
+        if _num(val(a, "max_N")) and _num(val(b, "max_N")):
+            text += f"; max_N {val(b, 'max_N') - val(a, 'max_N'):+.2f} N"
+        if _num(val(a, "energy_J")) and _num(val(b, "energy_J")) and val(a, "energy_J"):
+            text += f", energy {100 * (val(b, 'energy_J') / val(a, 'energy_J') - 1):+.1f} %"
+    else:
+        text += ": the finest two not both measured"
+    steps = [math.copysign(1, d) for a, b in zip(measured, measured[1:])
+             if abs(d := val(b, "stage1_N") - val(a, "stage1_N")) > SETTLED * val(a, "stage1_N")]
+    if len(set(steps)) > 1:  # it goes up and down as the setting is refined: the local optimum changes
+        best = min(measured, key=lambda r: val(r, "stage1_N"))
+        text += f"; not monotone, the lowest at {best[1]}"
+    grid = [str(r[1]) for r in measured if str(val(r, "stage1_from")).startswith("dp")]
+    if grid:
+        text += "; the DP grid path itself kept (IPOPT found nothing better) at " + ", ".join(grid)
+    bad = [f"{r[1]} ({val(r, 'status')})" for r in series if val(r, "status") != "ok"]
+    if bad:
+        text += "; not ok: " + ", ".join(bad)
+    if study == "poses":
+        gaps = [f"{r[1]}: {val(r, 'between_steps_N') - val(r, 'max_N'):+.1f}" for r in measured
+                if _num(val(r, "between_steps_N")) and _num(val(r, "max_N"))]
+        if gaps:
+            text += "; between_steps_N - max_N (N) " + ", ".join(gaps)
+    return text
+
+
 def note(rows: list[list], studies: dict, base: dict, info: dict) -> str:
     """What the table shows, from its rows: per study and combination, how far the min-max optimum
     (``stage1_N``) moves between successive settings and between the finest two."""
-    lines, moves, settled, total = [], [], 0, 0
+    lines, verdicts, all_moves = [], [], []
     for study, values in studies.items():
-        finest = f"{values[-2]} to {values[-1]}"
-        parts = []
+        moves, parts = [], []
         for tag in dict.fromkeys(r[2] for r in rows if r[0] == study):
-            series = [r for r in rows if r[0] == study and r[2] == tag]
-            good = [r for r in series if r[COL["status"]] == "ok" and _num(r[COL["stage1_N"]])]
-            seq = ", ".join(f"{r[1]}: {r[COL['stage1_N']]:.2f}" if _num(r[COL["stage1_N"]]) else
-                            f"{r[1]}: {r[COL['status']]}" for r in series)
-            bad = [f"{r[1]} ({r[COL['status']]})" for r in series if r[COL["status"]] != "ok"]
-            text = f"`{tag}` ({seq} N)"
-            last_two = [r for r in series if r[1] in values[-2:]]
-            if len(last_two) == 2 and all(r in good for r in last_two):
-                a, b = last_two
-                d = b[COL["stage1_N"]] - a[COL["stage1_N"]]
-                rel = d / a[COL["stage1_N"]]
-                total += 1
-                settled += abs(rel) <= SETTLED
-                moves.append((abs(rel), study, tag, d, rel))
-                dmax = b[COL["max_N"]] - a[COL["max_N"]] if _num(b[COL["max_N"]]) and _num(a[COL["max_N"]]) else None
-                de = (b[COL["energy_J"]] - a[COL["energy_J"]]) / a[COL["energy_J"]] \
-                    if _num(b[COL["energy_J"]]) and _num(a[COL["energy_J"]]) and a[COL["energy_J"]] else None
-                text += (f": the finest two move it by {d:+.2f} N ({100 * rel:+.2f} %), "
-                         f"{'settled' if abs(rel) <= SETTLED else 'still moving'}")
-                if dmax is not None:
-                    text += f"; max_N {dmax:+.2f} N"
-                if de is not None:
-                    text += f", energy {100 * de:+.1f} %"
-            else:
-                text += ": the finest two not both measured"
-            if bad:
-                text += "; not ok: " + ", ".join(bad)
-            if study == "poses":
-                gaps = [f"{r[1]}: {r[COL['between_steps_N']] - r[COL['max_N']]:+.1f}" for r in good
-                        if _num(r[COL["between_steps_N"]]) and _num(r[COL["max_N"]])]
-                if gaps:
-                    text += "; between-steps excess over max_N (N) " + ", ".join(gaps)
-            if study == "global_refine":
-                text += "; IPOPT solves " + ", ".join(f"{r[1]}: {r[COL['solves']]}" for r in good)
-            parts.append(text)
-        lines.append(f"* `{study}` (the finest two: {finest}): " + "; ".join(parts) + ".")
-    head = (f"The min-max optimum is `stage1_N` (stage 1, before stage 2's `force_slack`); `max_N` is after "
-            f"stage 2. Between the finest two settings of a study it counts as settled if it moves by at most "
-            f"{100 * SETTLED:.1f} %: {settled} of {total} measured series are settled")
-    if moves:
-        big = max(moves)
-        head += (f"; the largest move is `{big[1]}`, `{big[2]}` held: {big[3]:+.2f} N ({100 * big[4]:+.2f} %)")
+            parts.append(_series_text(study, values, [r for r in rows if r[0] == study and r[2] == tag], moves))
+        line = f"* `{study}` (the finest two: {values[-2]} to {values[-1]}): " + "; ".join(parts) + "."
+        if study == "global_refine":
+            solves = [r[COL["solves"]] for r in rows if r[0] == study and _num(r[COL["solves"]])]
+            if solves and max(solves) < max(values):
+                line += (f" The setting never binds above {max(solves)}: at most {max(solves)} IPOPT stage-1 "
+                         f"solve(s) per case (a further start is tried only if its own force is within "
+                         f"{REFINE_WITHIN} times the best start's and below every verified solution).")
+        lines.append(line)
+        all_moves += moves
+        still = sum(m[0] > SETTLED for m in moves)
+        verdicts.append(f"`{study}` {len(moves) - still} of {len(moves)} settled")
+    head = ("Does the optimum still move? The min-max optimum is `stage1_N` (stage 1, before stage 2's "
+            f"`force_slack`; `max_N` is after stage 2). Between the finest two settings of a study, a combination "
+            f"counts as settled if it moves by at most {100 * SETTLED:.1f} %: " + ", ".join(verdicts))
+    if all_moves:
+        big = max(all_moves)
+        head += f"; the largest move is `{big[1]}`, `{big[2]}` held: {big[3]:+.2f} N ({100 * big[4]:+.2f} %)"
     head += "."
+    stopped = [f"{r[0]} {r[1]} `{r[2]}`" for r in rows if str(r[COL["status"]]).startswith("stopped")]
     base_txt = ", ".join(f"{k} {v}" for k, v in base.items())
     tail = [f"Base case: {base_txt} (the rows with these values are one run, shown in each study); "
             "`solver.segment_points: 0` (the poses only, the paper's problem) and `solver.lower_bound: "
             f"{str(info['lower']).lower()}`"
             + ("" if info["lower"] else " (not needed here: the study compares the optimum itself, so "
                "`lower_bound_N` is empty)") + ". "
-            f"Each case in a fresh process, one at a time, at most {info['timeout']:.0f} s per case; "
+            f"Each case in a fresh process, one at a time, at most {info['timeout']:.0f} s per case ("
+            + (("stopped: " + ", ".join(stopped)) if stopped else "no case reached it") + "); "
             f"{info['run']} cases run, whole run {info['wall_s'] / 60:.1f} min (1-min load {info['load0']:.1f} at "
             f"the start, {info['load1']:.1f} at the end; the machine is shared, so times vary with its load). "
             "Times: `wall_s` the case, `dp_s` the DP (inside `init_s`, the DP and the PPMP starts), `build_s` the "
-            "NLPs' construction, `stage1_s` every stage-1 IPOPT solve, `stage2_s` the energy stage. `solves`: the "
-            "IPOPT stage-1 solves made (at most `global_refine`; fewer when the next start is far worse)."]
+            "NLPs' construction, `stage1_s` every stage-1 IPOPT solve, `stage2_s` the energy stage. `dp_N`: the "
+            "best DP grid path's own max force. `stage1_from`: the candidate kept (`dp+`: the grid path itself, "
+            "`ipopt[dp+]`: IPOPT's solution from it). `solves`: the IPOPT stage-1 solves made."]
     if info["skipped"]:
-        tail.append("Not run for lack of time (budget " f"{info['budget']:.0f} min): "
-                    + ", ".join(info["skipped"]) + ".")
+        tail.append(f"Not run for lack of time (budget {info['budget']:.0f} min): " + ", ".join(info["skipped"]) + ".")
     return "\n".join([head, ""] + lines + [""] + tail)
 
 
