@@ -1,6 +1,7 @@
 """The whole-trajectory NLP (method global): constraints, singularity consistency, formulations."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -8,7 +9,7 @@ import pytest
 from conftest import recheck_case, run_cli, spiral_dict, write_yaml
 from prpr_nlp.evaluation.metrics import max_force, pose_table, singularity_crossings
 from prpr_nlp.io import scenario as S
-from prpr_nlp.methods.dp_initialiser import dp_paths, knot_poses, knot_windows, within_speed_limit
+from prpr_nlp.methods.dp_initialiser import dp_paths, knot_poses, knot_windows, subdivided, within_speed_limit
 from prpr_nlp.methods.whole_trajectory import WholeTrajectoryNLP
 from prpr_nlp.model import Model
 
@@ -228,9 +229,44 @@ def test_segments_and_refinement_bound_the_whole_path():
     d["solver"].update(segment_points=1, segment_refine=1)
     (r,) = _global_cases(d, [("31",)])
     st = r.stats
-    assert r.status == "ok" and st["segments"]["result_N"] is not None and "segment_refine" in st
-    assert any(x["start"].startswith("dp-segments") for x in st["segments"]["starts"])
+    assert r.status == "ok" and st["segments"]["kept"] and len(st["segment_refine"]) >= 1
+    starts = st["segments"]["starts"]
+    assert any(x["start"].startswith("dp-segments") for x in starts)
+    # never worse than the best start it was given, measured as its t is (poses and points)
+    assert st["segments"]["result_N"] <= min(x["start_N"] for x in starts) + 1e-9
     assert st["segment_points"] >= 60 and st["stage1_N"] <= st["stage1_between_N"] + 1e-9
     bound = st["stage1_between_N"] * (1 + d["solver"]["force_slack"]) * (1 + d["solver"]["segment_tol"])
     assert r.max_force_between_steps_N <= bound * (1 + 1e-9)
     assert r.max_force_N <= r.max_force_between_steps_N + 1e-9
+
+
+@pytest.mark.parametrize("poses,parts", [(2, 1), (2, 3), (41, 2), (41, 5)])
+def test_subdivided_keeps_the_poses_and_interpolates_between_them(poses, parts):
+    tr = S.from_dict(_short(41)).build_trajectory().subset(np.arange(poses))
+    F = np.arange(3 * poses, dtype=float).reshape(poses, 3)
+    fine, F_fine = subdivided(tr, F, parts)
+    assert fine.n_poses == parts * (poses - 1) + 1
+    np.testing.assert_array_equal(fine.P[::parts], tr.P)
+    np.testing.assert_array_equal(fine.t[::parts], tr.t)
+    np.testing.assert_array_equal(F_fine[::parts], F)
+    if parts > 1:  # the first interior point of segment 0, a fraction 1/parts along it
+        np.testing.assert_allclose(fine.P[1], tr.P[0] + (tr.P[1] - tr.P[0]) / parts, rtol=1e-12)
+
+
+def test_a_stalled_restoration_phase_is_reported(monkeypatch):
+    """An infeasible scenario whose IPOPT solve enters the restoration phase, with the cap at 3
+    iterations: the solve says Restoration_Stalled (IPOPT: Maximum_Iterations_Exceeded before its
+    budget), no feasible start exists, so the case fails and says why; with segment points the
+    stats stay plain data (the segment starts are arrays, never left in them)."""
+    from prpr_nlp.methods import whole_trajectory as wt
+    from prpr_nlp.runner import run_case
+    monkeypatch.setattr(wt, "IPOPT_DEFAULTS", {**wt.IPOPT_DEFAULTS, "ipopt.max_resto_iter": 3})
+    d = S.load(Path(__file__).parent / "scenarios" / "speed_too_low.yaml").to_dict()
+    d["cases"] = [{"method": "global"}]
+    d["solver"]["segment_points"] = 1
+    sc = S.from_dict(d)
+    tr = sc.build_trajectory()
+    r = run_case(sc, sc.cases[0], tr, sc.build_wrench(tr))
+    assert r.status == "failed: IPOPT Restoration_Stalled", r.status
+    assert all(x["ipopt"] == "Restoration_Stalled" for x in r.stats["starts"]), r.stats["starts"]
+    json.dumps(r.summary())  # no array left in the stats

@@ -279,9 +279,11 @@ def subdivided(tr, F, parts: int):
 def segment_dp_paths(model: Model, tr, F, fixed, stroke, max_speed: float, cell: float, margin: float,
                      parts: int, threads: int = 1, max_leg_swing_deg: float = 90.0):
     """:func:`dp_paths` on the trajectory :func:`subdivided` into ``parts`` pieces a
-    segment, read back at the poses: ``{sign: (rho1 (N, 3), value)}``, ``value`` the
-    largest force at the poses and at the ``parts - 1`` interior points of every segment
-    the DP charged.
+    segment, read back at the poses: ``{sign: (rho1 (N, 3), value)}``, ``value`` the DP's
+    value on the subdivided trajectory. Its knots are those of the subdivided trajectory
+    (on the seed every point is one), so the DP's path may bend at an interior point; read
+    back at the poses it is linear between them, as the NLP takes it: a start, checked and
+    refined like every other, not a bound. Its cost grows with ``parts``.
 
     The DP at the poses alone finds paths that place a steep change of the force
     between two poses (seed, none fixed: 243.4 N at the poses, 264 N between them after

@@ -244,7 +244,7 @@ def _refine(scenario, case, model, tr, F, nlp, force, label, rho1, sg, stats):
         extra = (np.concatenate([extra[0], bad, np.repeat(bad, dense.size)]),
                  np.concatenate([extra[1], u[bad], np.tile(dense, bad.size)]))
         nlp2 = _build(scenario, case, model, tr, F, extra)
-        r, _, st = nlp2.solve(rho1, sg, stage=0, warm=True)
+        r, _, st = nlp2.solve(rho1, sg, stage=0, warm=True, monotone=True)
         res = _check(model, tr, F, r, scenario, margin, _points(nlp2))
         entry.update(ipopt=verdict(st), iterations=st["iterations"], solve_s=st["solve_s"],
                      build_s=nlp2.build_s, points=nlp2.n_segment_points, result_N=None if res is None else res[0])
@@ -275,6 +275,7 @@ def run_global(scenario, case, model, tr, F) -> Solution:
     _BUILT.clear()
     stats = {"dokr": 3 - len(case.fixed), "formulation": s.formulation}
     starts = _starts(scenario, case, model, tr, F, stats)
+    segment_starts = stats.pop("_segment_starts", [])  # arrays: never left in the stats (summary.json)
     # stage 1 on the poses (the paper's problem); the segments come after, from its solution
     nlp = _build(scenario, case, model, tr, F, points=0)
     pts = _points(nlp)
@@ -321,7 +322,6 @@ def run_global(scenario, case, model, tr, F) -> Solution:
     status = "ok" if any_success else _unsuccessful(tried[-1]["ipopt"] if tried else "not run")
     # ... and never above the best feasible, consistent start: the result is no worse than it
     best_start = min((c[0] for c in candidates if not c[1].startswith("ipopt[")), default=np.inf)
-    segment_starts = stats.pop("_segment_starts", [])
     if s.segment_points:
         # the segments: every one with segment_points interior points, solved warm from the
         # segment-aware DP paths and from the poses' optimum, the best first; then the
@@ -334,7 +334,10 @@ def run_global(scenario, case, model, tr, F) -> Solution:
             if chk:
                 seeds.append((chk[0], lab, r0, chk[1]))
         seeds.sort(key=lambda c: c[0])
-        tried_seg, found = [], None
+        # the best seed is itself a verified candidate: a solve that ends above it (seen: 311 N from
+        # 249 N) does not replace it, so the segments' result is never worse than its best start
+        tried_seg = []
+        found = None if not seeds else (seeds[0][0], f"segments-start[{seeds[0][1]}]", seeds[0][2], seeds[0][3])
         for score, lab, r0, sg0 in seeds[: s.global_refine]:
             r, _, st = nlp1.solve(r0, sg0, stage=0, warm=True, monotone=True)
             res = _check(model, tr, F, r, scenario, margin, pts1)
@@ -345,7 +348,7 @@ def run_global(scenario, case, model, tr, F) -> Solution:
             if res is not None and st["success"] and (found is None or res[0] < found[0]):
                 found = (res[0], f"segments[{lab}]", r, res[1])
         stats["segments"] = {"starts": tried_seg, "build_s": nlp1.build_s, "poses_N": force,
-                             "result_N": None if found is None else found[0]}
+                             "result_N": None if found is None else found[0], "kept": found is not None}
         if found is not None:
             nlp, (force, label, rho1, sg) = nlp1, found
             if s.segment_refine:
@@ -356,11 +359,16 @@ def run_global(scenario, case, model, tr, F) -> Solution:
                                              for c in candidates if not c[1].startswith("ipopt[")) if c),
                              default=np.inf)
             stats["segment_points"] = nlp.n_segment_points
-        else:
-            stats["segments"]["kept"] = False
+    peak1 = None
+    if nlp.n_segment_points:  # stage 1's force along the whole path, the reference of stage 2's below
+        t1 = time.perf_counter()
+        peak1 = stats["stage1_between_N"] = float(segment_peaks(model, tr, F, rho1, s.between_step_samples)[0].max())
+        _CHECK_TIME[0] += time.perf_counter() - t1
     stats.update(stage1_N=force, stage1_from=label, det_sign=int(sg),
                  stage1_energy_J=energy(pose_table(model, tr, F, rho1)))
-    message = f"best of {len(tried)} IPOPT solves and {len(starts)} starts: {label}" + (
+    n_seg = len((stats.get("segments") or {}).get("starts", []))
+    message = (f"best of {len(tried)} IPOPT solves and {len(starts)} starts"
+               + (f", then {n_seg} solves with the segment points" if s.segment_points else "") + f": {label}") + (
         "" if any_success else " (best feasible solution kept: IPOPT converged from no start)")
     if s.second_stage != "none":
         # Stage 2 refines a verified optimum within an iteration budget: its last iterate
@@ -377,13 +385,9 @@ def run_global(scenario, case, model, tr, F) -> Solution:
         r2, _, st2 = nlp.solve(rho1, sg, stage=1, t_cap=cap, warm=True, max_iter=s.stage2_max_iter)
         t0 = time.perf_counter()
         along = None
-        if nlp.n_segment_points:
-            t1 = time.perf_counter()
-            peak1 = float(segment_peaks(model, tr, F, rho1, s.between_step_samples)[0].max())
-            _CHECK_TIME[0] += time.perf_counter() - t1
-            stats["stage1_between_N"] = peak1
+        if peak1 is not None:
             # the path's maximum may rise as the poses' may: by the cap's room over stage 1, and segment_tol
-            along = peak1 * (cap / force) * (1 + s.segment_tol)
+            along = peak1 * (cap / force if force > 0 else 1.0) * (1 + s.segment_tol)
         r2, res2, lam = _within_cap(model, tr, F, rho1, r2, scenario, margin, cap, _points(nlp), along)
         e2 = None if res2 is None else energy(pose_table(model, tr, F, r2))
         # kept only if it improves stage 2's own objective
@@ -406,7 +410,9 @@ def run_global(scenario, case, model, tr, F) -> Solution:
                     f"iterations) {'kept' if keep else 'not kept: infeasible, above the force cap or no cheaper'}")
     stats["build_s"] = sum(n.build_s for n in _BUILT)
     _BUILT.clear()
-    stats["final_solve_s"] = next((x["solve_s"] for x in tried if f"ipopt[{x['start']}]" == label), 0.0)
+    seg_tried = (stats.get("segments") or {}).get("starts", [])
+    stats["final_solve_s"] = next((x["solve_s"] for x in tried if f"ipopt[{x['start']}]" == label),
+                                  next((x["solve_s"] for x in seg_tried if f"segments[{x['start']}]" == label), 0.0))
     relax = stats.pop("_relax", None)
     if relax:
         bound = lower_bound(scenario, case, model, tr, F, relax, stats)

@@ -98,7 +98,8 @@ IPOPT_MONOTONE = {"ipopt.mu_strategy": "monotone"}
 def verdict(stats: dict) -> str:
     """IPOPT's return status of a :meth:`WholeTrajectoryNLP.solve`, or ``Restoration_Stalled``
     when it hit :data:`RESTORATION_ITER_CAP` (IPOPT reports that as
-    ``Maximum_Iterations_Exceeded``): a failure to make progress, not a budget."""
+    ``Maximum_Iterations_Exceeded``): a budget of this package's, as the iteration budget is;
+    an infeasible problem that IPOPT proves within the cap still says so."""
     return "Restoration_Stalled" if stats.get("restoration_stalled") else stats["return_status"]
 
 
