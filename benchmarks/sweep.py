@@ -103,8 +103,12 @@ def main(argv=None) -> int:
           "`same numbers`: every case's max force, energy and status equal.", "",
           "| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     md += ["| " + " | ".join(map(str, r)) + " |" for r in rows]
-    md += ["", "The machine is shared (other processes run beside the benchmark), so single timings "
-               "vary by tens of percent from one run to the next; rerun with `--repeats 3` on a quiet machine.", ""]
+    end_load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    md += ["", f"1-min load average {end_load:.1f} at the end. With 2 workers the sweep spreads every point's "
+               "cases over both workers at once, while `run --jobs 2` runs the points one after another, each "
+               "pool idle once its point has one case left: a negative overhead is that, not a faster solver "
+               "(the sums of the cases' own wall times show it). On a loaded machine single timings vary by tens "
+               "of percent from one run to the next; take `--repeats 3` on a quiet one.", ""]
     (OUT / "sweep.md").write_text("\n".join(md))
     print("\n".join(md))
     return 0

@@ -267,6 +267,51 @@ def canonical_wrench(F) -> np.ndarray:
     return -F if nz.size and F.ravel()[nz[0]] < 0 else F
 
 
+def _segments(scenario, case, model, tr, F, segment_starts, poses_best, candidates, stats):
+    """The segments' phase of :func:`run_global` (``segment_points >= 1``): the NLP with the
+    interior points, solved warm (monotone) from the best ``global_refine`` of the
+    segment-aware DP paths and the poses' optimum ``poses_best`` (force, label, rho1, sign),
+    ranked by their force at the poses and the points; then the refinement. Returns
+    ``(nlp, force, label, rho1, sign, best_start)``, ``best_start`` the best start measured at
+    the final NLP's points (stage 2's cap), or None when no start passes the checks (the
+    poses' solution is then kept, and the stats say so)."""
+    s = GlobalSettings.of(scenario)
+    margin = s.guard_margin
+    force, label, rho1, sg = poses_best
+    nlp1 = _build(scenario, case, model, tr, F)
+    pts1 = _points(nlp1)
+    seeds = []
+    for lab, r0, sg0 in [*segment_starts, (label, rho1, sg)]:
+        chk = _check(model, tr, F, r0, scenario, margin, pts1)
+        if chk:
+            seeds.append((chk[0], lab, r0, chk[1]))
+    seeds.sort(key=lambda c: c[0])
+    # the best seed is itself a verified candidate: a solve that ends above it (seen: 311 N from
+    # 249 N) does not replace it, so the segments' result is never worse than its best start
+    tried_seg = []
+    found = None if not seeds else (seeds[0][0], f"segments-start[{seeds[0][1]}]", seeds[0][2], seeds[0][3])
+    for score, lab, r0, sg0 in seeds[: s.global_refine]:
+        r, _, st = nlp1.solve(r0, sg0, stage=0, warm=True, monotone=True)
+        res = _check(model, tr, F, r, scenario, margin, pts1)
+        stats["stage1_solve_s"] += st["solve_s"]
+        tried_seg.append({"start": lab, "start_N": score, "ipopt": verdict(st),
+                          "iterations": st["iterations"], "solve_s": st["solve_s"],
+                          "result_N": None if res is None else res[0]})
+        if res is not None and st["success"] and (found is None or res[0] < found[0]):
+            found = (res[0], f"segments[{lab}]", r, res[1])
+    stats["segments"] = {"starts": tried_seg, "build_s": nlp1.build_s, "poses_N": force,
+                         "result_N": None if found is None else found[0], "kept": found is not None}
+    if found is None:
+        return None
+    nlp, (force, label, rho1, sg) = nlp1, found
+    if s.segment_refine:
+        nlp, force, label, rho1, sg = _refine(scenario, case, model, tr, F, nlp, force, label, rho1, sg, stats)
+    best_start = min((c[0] for c in (_check(model, tr, F, c[2], scenario, margin, _points(nlp))
+                                     for c in candidates if not c[1].startswith("ipopt[")) if c), default=np.inf)
+    stats["segment_points"] = nlp.n_segment_points
+    return nlp, force, label, rho1, sg, best_start
+
+
 def run_global(scenario, case, model, tr, F) -> Solution:
     F = canonical_wrench(F)
     s = GlobalSettings.of(scenario)
@@ -323,42 +368,9 @@ def run_global(scenario, case, model, tr, F) -> Solution:
     # ... and never above the best feasible, consistent start: the result is no worse than it
     best_start = min((c[0] for c in candidates if not c[1].startswith("ipopt[")), default=np.inf)
     if s.segment_points:
-        # the segments: every one with segment_points interior points, solved warm from the
-        # segment-aware DP paths and from the poses' optimum, the best first; then the
-        # refinement. A failure keeps the poses' solution, and says so.
-        nlp1 = _build(scenario, case, model, tr, F)
-        pts1 = _points(nlp1)
-        seeds = []
-        for lab, r0, sg0 in [*segment_starts, (label, rho1, sg)]:
-            chk = _check(model, tr, F, r0, scenario, margin, pts1)
-            if chk:
-                seeds.append((chk[0], lab, r0, chk[1]))
-        seeds.sort(key=lambda c: c[0])
-        # the best seed is itself a verified candidate: a solve that ends above it (seen: 311 N from
-        # 249 N) does not replace it, so the segments' result is never worse than its best start
-        tried_seg = []
-        found = None if not seeds else (seeds[0][0], f"segments-start[{seeds[0][1]}]", seeds[0][2], seeds[0][3])
-        for score, lab, r0, sg0 in seeds[: s.global_refine]:
-            r, _, st = nlp1.solve(r0, sg0, stage=0, warm=True, monotone=True)
-            res = _check(model, tr, F, r, scenario, margin, pts1)
-            stats["stage1_solve_s"] += st["solve_s"]
-            tried_seg.append({"start": lab, "start_N": score, "ipopt": verdict(st),
-                              "iterations": st["iterations"], "solve_s": st["solve_s"],
-                              "result_N": None if res is None else res[0]})
-            if res is not None and st["success"] and (found is None or res[0] < found[0]):
-                found = (res[0], f"segments[{lab}]", r, res[1])
-        stats["segments"] = {"starts": tried_seg, "build_s": nlp1.build_s, "poses_N": force,
-                             "result_N": None if found is None else found[0], "kept": found is not None}
-        if found is not None:
-            nlp, (force, label, rho1, sg) = nlp1, found
-            if s.segment_refine:
-                nlp, force, label, rho1, sg = _refine(scenario, case, model, tr, F, nlp, force, label, rho1, sg,
-                                                      stats)
-            # the starts measured at the final NLP's points: the cap of stage 2 below
-            best_start = min((c[0] for c in (_check(model, tr, F, c[2], scenario, margin, _points(nlp))
-                                             for c in candidates if not c[1].startswith("ipopt[")) if c),
-                             default=np.inf)
-            stats["segment_points"] = nlp.n_segment_points
+        seg = _segments(scenario, case, model, tr, F, segment_starts, (force, label, rho1, sg), candidates, stats)
+        if seg is not None:
+            nlp, force, label, rho1, sg, best_start = seg
     peak1 = None
     if nlp.n_segment_points:  # stage 1's force along the whole path, the reference of stage 2's below
         t1 = time.perf_counter()
