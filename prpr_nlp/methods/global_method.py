@@ -4,15 +4,8 @@ The NLP has many local optima: from a constant start of 0.15 m IPOPT does not co
 (801-pose seed spiral, nothing held, after 60 s: 4.7e4 N condensed and 1.5e5 N lifted,
 with 3 and 10 sign changes of det(J2); ``benchmarks/results/reference.md``). So it is
 started from singularity-consistent trajectories found globally, and warm-started so
-that IPOPT refines them instead of wandering off:
-
-1. the dynamic programme of :mod:`prpr_nlp.methods.dp_initialiser`, a path for each sign
-   of det(J2) that has one (the only place where both signs are tried);
-2. PPMP passes: step 2 from the DP paths' pose-0 configurations and from the minimiser
-   of the forces at pose 0 (the method of [16]), with and without the singularity
-   guard, and, with ``global_ppmp_step1``, from the PPMP's step 1 of the same
-   combination, with and without the guard. A pass that changes the sign of det(J2)
-   is no start.
+that IPOPT refines them instead of wandering off: the dynamic programme's paths and
+PPMP passes (:mod:`prpr_nlp.methods.global_starts`).
 
 Every start that meets the strokes, the velocity limits (to 1e-6) and keeps one sign
 of det(J2), at the poses and at the samples between them, is itself a candidate. The
@@ -21,8 +14,9 @@ starts are ranked by their own largest force, and IPOPT refines at most
 more than ``REFINE_WITHIN`` (1.2) times the best start's or once a verified solution is
 no worse than the next start. Every IPOPT solution is checked like a start. The best
 candidate is kept, so the result is never worse than the best feasible, consistent
-start. With ``segment_points``, the forces between poses enter the epigraph and a
-refinement adds points where they still exceed it. Stage 2 then minimises the
+start. With ``segment_points``, the forces at interior points of every segment enter
+the epigraph, and that NLP starts from the DP that charges those points too
+(:func:`_segments`); a refinement may add points where they still exceed it. Stage 2 then minimises the
 (smoothed) energy with the max force held within ``force_slack`` of it; the lower bound
 of :mod:`prpr_nlp.methods.lower_bound` goes in the stats.
 """
@@ -45,11 +39,9 @@ from ..evaluation.metrics import (
     segment_peaks,
     singularity_crossings,
 )
-from . import ppmp
-from .dp_initialiser import dp_paths, segment_dp_paths, within_speed_limit
+from .global_starts import global_starts
 from .lower_bound import lower_bound
 from .settings import GlobalSettings
-from .threads import solver_threads
 from .whole_trajectory import WholeTrajectoryNLP, verdict
 
 #: Starts refined by IPOPT: the best, and the next ones whose own max force is within this factor of it.
@@ -93,51 +85,6 @@ def _check_timed(model, tr, F, rho1, scenario, margin, points):
             return None
         force = max(force, float(tau_s.max()))
     return force, float(np.sign(steps["det_J2"][0]))
-
-
-def _starts(scenario, case, model, tr, F, stats):
-    """Candidate starts: (label, rho1 (N, 3), sign of det(J2) to keep)."""
-    s = GlobalSettings.of(scenario)
-    threads = solver_threads(s.threads)
-    margin = s.guard_margin
-    t0 = time.perf_counter()
-    out = []
-    relax = {} if s.lower_bound else None
-    dp = dp_paths(model, tr, F, case.fixed, scenario.manipulator.stroke_m, scenario.manipulator.max_speed_m_s,
-                  s.dp_grid_m, margin, threads, s.max_leg_swing_deg, relax)
-    stats["_relax"] = relax
-    if s.segment_points:  # starts for the segments' NLP (run_global), the interior points charged too
-        seg = segment_dp_paths(model, tr, F, case.fixed, scenario.manipulator.stroke_m,
-                               scenario.manipulator.max_speed_m_s, s.dp_grid_m, margin, s.segment_points + 1,
-                               threads, s.max_leg_swing_deg)
-        stats["_segment_starts"] = [
-            (f"dp-segments{'+' if sg > 0 else '-'}",
-             within_speed_limit(rho1, tr.dt, scenario.manipulator.max_speed_m_s, case.fixed), sg)
-            for sg, (rho1, _) in sorted(seg.items(), key=lambda kv: kv[1][1])]
-    stats["dp_s"] = time.perf_counter() - t0
-    stats["dp_N"] = {("+" if sg > 0 else "-"): v for sg, (_, v) in dp.items()}
-    for sg, (rho1, _) in sorted(dp.items(), key=lambda kv: kv[1][1]):
-        out.append((f"dp{'+' if sg > 0 else '-'}", within_speed_limit(rho1, tr.dt, scenario.manipulator.max_speed_m_s,
-                                                                       case.fixed), sg))
-    solver = ppmp.CACHE.get(model, case.fixed, scenario)
-    pose0 = [(f"dp{'+' if sg > 0 else '-'}", rho1[0]) for sg, (rho1, _) in dp.items()]
-    pose0.append(("initial-pose", ppmp.initial_pose_start(model, tr, F, scenario, {})))
-    if s.global_ppmp_step1:
-        for guard in (False, True):
-            pose0.append((f"step1{'-guard' if guard else ''}",
-                          ppmp.step1_initial(solver, model, tr, F, scenario, case, guard, {})))
-    for label, x0 in pose0:
-        for guard in (False, True):
-            sol = ppmp.pass_solution(solver, model, tr, F, x0, guard, {})
-            if sol.status != "ok":
-                continue
-            det = model.evaluate(tr.P, tr.phi, sol.rho1, F)["det_J2"]
-            # A pass that jumps a singularity is no start for an NLP that forbids the
-            # jump: IPOPT would spend its budget restoring the sign (seen: 140 s).
-            if singularity_crossings(det) == 0:
-                out.append((f"ppmp[{label}{', guard' if guard else ''}]", sol.rho1, float(np.sign(det[0]))))
-    stats["initialiser_s"] = time.perf_counter() - t0
-    return out
 
 
 #: Smallest room stage 2 has above stage 1's max force (relative): see :func:`run_global`.
@@ -319,7 +266,7 @@ def run_global(scenario, case, model, tr, F) -> Solution:
     _CHECK_TIME[0] = 0.0
     _BUILT.clear()
     stats = {"dokr": 3 - len(case.fixed), "formulation": s.formulation}
-    starts = _starts(scenario, case, model, tr, F, stats)
+    starts = global_starts(scenario, case, model, tr, F, stats)
     segment_starts = stats.pop("_segment_starts", [])  # arrays: never left in the stats (summary.json)
     # stage 1 on the poses (the paper's problem); the segments come after, from its solution
     nlp = _build(scenario, case, model, tr, F, points=0)
