@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..model import Model, Trajectory
+from ..model.trajectory import along_segments
 
 CSV_COLUMNS = (
     "k,t_s,x_m,y_m,phi_rad,fx_N,fy_N,mz_Nm,rho11_m,rho21_m,rho31_m,rho12_m,rho22_m,rho32_m,"
@@ -68,8 +69,8 @@ PEAK_STEPS = 40
 
 def forces_at(model: Model, tr: Trajectory, F, rho1, steps: np.ndarray, u: np.ndarray):
     """|tau| max and det(J2) at fraction ``u[j]`` of segment ``steps[j]`` (one point each)."""
-    lerp = lambda X: X[steps] * (1 - u)[:, None] + X[steps + 1] * u[:, None]
-    ev = model.evaluate(lerp(tr.P), lerp(tr.phi[:, None])[:, 0], lerp(rho1), lerp(F))
+    lerp = lambda X: along_segments(X, steps, u)
+    ev = model.evaluate(lerp(tr.P), lerp(tr.phi), lerp(rho1), lerp(F))
     return np.abs(np.hstack([ev["tau1"], ev["tau2"]])).max(axis=1), ev["det_J2"]
 
 

@@ -35,7 +35,7 @@ import numpy as np
 
 from ..model import Model
 from ..model.combinations import free_indices
-from ..model.trajectory import Trajectory
+from ..model.trajectory import Trajectory, along_segments
 
 
 def cost_function(model: Model, stroke) -> ca.Function:
@@ -270,9 +270,8 @@ def subdivided(tr, F, parts: int):
     N = tr.n_poses
     k = np.append(np.repeat(np.arange(N - 1), parts), N - 2)
     u = np.append(np.tile(np.arange(parts) / parts, N - 1), 1.0)
-    lerp = lambda X: X[k] * (1 - u)[:, None] + X[k + 1] * u[:, None]
-    fine = Trajectory(P=lerp(tr.P), phi=lerp(tr.phi[:, None])[:, 0], tangent=lerp(tr.tangent),
-                      t=lerp(tr.t[:, None])[:, 0])
+    lerp = lambda X: along_segments(X, k, u)
+    fine = Trajectory(P=lerp(tr.P), phi=lerp(tr.phi), tangent=lerp(tr.tangent), t=lerp(tr.t))
     return fine, lerp(np.asarray(F, float))
 
 

@@ -42,6 +42,7 @@ import numpy as np
 from .. import interrupt
 from ..model import Model
 from ..model.combinations import free_indices, held_indices
+from ..model.trajectory import along_segments
 from .threads import limit_ipopt_blas_threads
 
 
@@ -196,7 +197,7 @@ class WholeTrajectoryNLP:
             Wt = ca.DM(ca.Sparsity.triplet(N, M, np.concatenate([k, k + 1]).tolist(),
                                            np.concatenate([np.arange(M), np.arange(M)]).tolist()),
                        np.concatenate([1 - u, u]))
-            lerp = lambda A: A[k] * (1 - u)[:, None] + A[k + 1] * u[:, None]
+            lerp = lambda A: along_segments(A, k, u)
             seg_fn = pose_function(model, False).map(M)
             _, tau_s, _, _ = seg_fn(ca.mtimes(rho1, Wt), ca.DM(lerp(tr.P).T),
                                         ca.DM(lerp(tr.phi[:, None]).T), ca.DM(lerp(self.F).T))
@@ -268,8 +269,8 @@ class WholeTrajectoryNLP:
         t = np.abs(tau).max()
         if self.n_segment_points:  # t covers the interior points too: the start meets the epigraph
             k, u = self.segment_k, self.segment_u
-            lerp = lambda A: A[k] * (1 - u)[:, None] + A[k + 1] * u[:, None]
-            es = self.model.evaluate(lerp(self.tr.P), lerp(self.tr.phi[:, None])[:, 0], lerp(rho1), lerp(self.F))
+            lerp = lambda A: along_segments(A, k, u)
+            es = self.model.evaluate(lerp(self.tr.P), lerp(self.tr.phi), lerp(rho1), lerp(self.F))
             t = max(t, float(np.abs(np.hstack([es["tau1"], es["tau2"]])).max()))
         parts = [rho1[:, self.free].T.ravel(order="F"), rho1[0, self.held], [t]]
         if self.lifted:

@@ -38,6 +38,15 @@ class Trajectory:
         return Trajectory(P=self.P[idx], phi=self.phi[idx], tangent=self.tangent[idx], t=self.t[idx])
 
 
+def along_segments(X, k, u) -> np.ndarray:
+    """``X`` (one row per pose) at fraction ``u[j]`` of segment ``k[j]`` (pose k to k+1),
+    on the straight line: the one interpolation shared by the forces between poses, the
+    NLP's segment points and the subdivided trajectory of the segment-aware DP."""
+    X, k, u = np.asarray(X, float), np.asarray(k, int), np.asarray(u, float)
+    w = u.reshape(-1, *([1] * (X.ndim - 1)))
+    return X[k] * (1 - w) + X[k + 1] * w
+
+
 def _timed(P, tangent, s, phi_rad, speed):
     N = P.shape[0]
     return Trajectory(P=P, phi=np.full(N, phi_rad), tangent=tangent, t=(s - s[0]) / speed)
