@@ -374,7 +374,7 @@ def run_global(scenario, case, model, tr, F) -> Solution:
                                   next((x["solve_s"] for x in seg_tried if f"segments[{x['start']}]" == label), 0.0))
     relax = stats.pop("_relax", None)
     if relax:
-        bound = lower_bound(scenario, case, model, tr, F, relax, stats)
+        bound = lower_bound(scenario, case, model, tr, F, relax, stats, (rho1, sg))
         result = max_force(pose_table(model, tr, F, rho1))
         stats["lower_bound_N"] = bound
         stats["gap"] = None if bound is None else (result - bound) / result

@@ -18,17 +18,20 @@ from .settings import GlobalSettings
 from .whole_trajectory import WholeTrajectoryNLP, verdict
 
 #: The lower bound refines the poses whose grid value is within this factor of the largest,
-#: in up to BOUND_ROUNDS rounds.
-BOUND_WITHIN, BOUND_ROUNDS = 0.95, 4
-#: Wall-time net of a bound solve: the bound is a figure in the stats, never the solution, so a
+#: in up to BOUND_ROUNDS rounds, each adding at most BOUND_ADD poses (the largest grid values
+#: first: seen, 11 and 21 held, a round that added every pose above the refined value grew
+#: to 704 poses and took 224 s).
+BOUND_WITHIN, BOUND_ROUNDS, BOUND_ADD = 0.95, 4, 64
+#: Wall time of the whole bound: the bound is a figure in the stats, never the solution, so a
 #: net that binds changes no result (seen: the uncoupled NLP over all 801 poses with 11 held,
-#: 21 iterations in 600 s; on the deciding poses only it takes seconds).
+#: 21 iterations in 600 s; on the deciding poses only it takes seconds). No solve starts
+#: once it is spent, and each is netted at what was left when its round began.
 BOUND_WALL_S = 10.0
 #: Iterations of a bound solve (seen: 500 without convergence with 21 held, 140 poses; 12 to 71 elsewhere).
 BOUND_MAX_ITER = 150
 
 
-def lower_bound(scenario, case, model, tr, F, relax, stats):
+def lower_bound(scenario, case, model, tr, F, relax, stats, result=None):
     """The problem without coupling between poses (no velocity limits, no leg-swing limit;
     each pose's best on its own, the held lengths shared, one sign of det(J2) kept at
     every pose), at the poses only: its value is at most the NLP's, whatever
@@ -37,6 +40,10 @@ def lower_bound(scenario, case, model, tr, F, relax, stats):
     :data:`BOUND_WITHIN` of the largest), started from the grid's best points, the
     poses whose grid value exceeds the refined value added until there are none (a
     subset's value is a relaxation too); the bound is the smaller of the two signs'.
+    ``result``, ``(rho1 (N, 3), sign)`` of the NLP's solution, is a second start for its
+    sign: the solution is feasible for the relaxation, so the refined value never exceeds
+    its force. Each solve uses IPOPT's monotone barrier update, and the adaptive one if
+    that fails (each failed on one combination of the seed where the other converged).
     A local refinement of a grid value: not a certificate (see docs/whole_trajectory_evidence.md)."""
     t0 = time.perf_counter()
     s = GlobalSettings.of(scenario)
@@ -45,29 +52,43 @@ def lower_bound(scenario, case, model, tr, F, relax, stats):
     per_sign = {}
     for sg, (grid_value, rho1, per_pose) in sorted(relax.items()):
         S_ = np.flatnonzero(per_pose >= BOUND_WITHIN * grid_value)
-        entry = {"grid_N": grid_value, "N": None}
+        entry = {"grid_N": grid_value, "N": None, "iterations": 0, "solves": 0, "rounds": 0}
+        verdicts = []
         for _ in range(BOUND_ROUNDS):
+            left = BOUND_WALL_S - (time.perf_counter() - t0)
+            if left <= 0:
+                break
             sub = tr.subset(S_)
             nlp = WholeTrajectoryNLP(model, case.fixed, sub, F[S_], (lo, hi), scenario.manipulator.max_speed_m_s,
                                      margin, "condensed", "none",
                                      {"ipopt.max_iter": BOUND_MAX_ITER,
-                                      "ipopt.max_wall_time": min(s.ipopt_max_wall_s, BOUND_WALL_S)},
+                                      "ipopt.max_wall_time": min(s.ipopt_max_wall_s, left)},
                                      coupled=False)
-            r, _, st = nlp.solve(rho1[S_], sg, stage=0, warm=True)
-            steps = pose_table(model, sub, F[S_], r)
-            ok = (st["success"] and np.all(np.isfinite(steps["det_J2"]))
-                  and np.all(sg * steps["det_J2"] >= margin - 1e-6)
-                  and feasibility_violation(steps, sub, (lo, hi), np.inf, model.manipulator) is None)
-            entry.update(ipopt=verdict(st), iterations=entry.get("iterations", 0) + st["iterations"],
-                         poses_refined=int(S_.size))
-            if not ok:
-                entry["N"] = None
+            starts = [rho1[S_]] + ([result[0][S_]] if result is not None and result[1] == sg else [])
+            values = []
+            for r0 in starts:
+                for monotone in (True, False):
+                    if time.perf_counter() - t0 >= BOUND_WALL_S:
+                        break
+                    r, _, st = nlp.solve(r0, sg, stage=0, warm=True, monotone=monotone)
+                    steps = pose_table(model, sub, F[S_], r)
+                    ok = (st["success"] and np.all(np.isfinite(steps["det_J2"]))
+                          and np.all(sg * steps["det_J2"] >= margin - 1e-6)
+                          and feasibility_violation(steps, sub, (lo, hi), np.inf, model.manipulator) is None)
+                    entry["iterations"] += st["iterations"]
+                    entry["solves"] += 1
+                    verdicts.append(verdict(st))
+                    if ok:
+                        values.append(max_force(steps))
+                        break
+            if not values:  # the previous round's value stands: a subset's relaxation is one too
                 break
-            entry["N"] = max_force(steps)
+            entry.update(N=min(values), poses_refined=int(S_.size), rounds=entry["rounds"] + 1)
             more = np.setdiff1d(np.flatnonzero(per_pose > entry["N"]), S_)
             if not more.size:  # every other pose's grid value, an upper estimate of its own, is below
                 break
-            S_ = np.union1d(S_, more)
+            S_ = np.union1d(S_, more[np.argsort(-per_pose[more], kind="stable")][:BOUND_ADD])
+        entry["ipopt"] = ", ".join(dict.fromkeys(verdicts))
         per_sign["+" if sg > 0 else "-"] = entry
     vals = [v["N"] for v in per_sign.values()]
     bound = None if not vals or None in vals else min(vals)

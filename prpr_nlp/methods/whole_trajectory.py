@@ -93,6 +93,9 @@ IPOPT_WARM = {"ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-5, "ipop
 #: The segments' stage 1 uses it too: from the segment-aware DP path, the adaptive update
 #: raised the barrier to 1e-2 and walked off the path's basin (311 N after 29 iterations
 #: from 249 N), the monotone one converged in 47 (246 N; seed, none fixed, one point a segment).
+#: Stage 1 on the poses uses it too: from the same DP paths it reaches 253.4 N with 21 held and
+#: 282.6 N with 21 and 31 held, where the adaptive update stopped at 257.8 N and 291.0 N (a
+#: local optimum next to the start); the other six combinations end where they did.
 IPOPT_MONOTONE = {"ipopt.mu_strategy": "monotone"}
 
 
@@ -255,6 +258,12 @@ class WholeTrajectoryNLP:
             if max_iter is not None:
                 opts["ipopt.max_iter"] = max_iter
             limit_ipopt_blas_threads()
+            if self._solvers:
+                # the derivatives depend on the problem, not on IPOPT's options: generating them
+                # again took 1.0 to 1.4 s of the 1.6 to 2.0 s of an nlpsol (seed, 801 poses)
+                first = next(iter(self._solvers.values()))
+                opts.update({name: first.get_function(f"nlp_{f}") for name, f in
+                             (("hess_lag", "hess_l"), ("jac_g", "jac_g"), ("grad_f", "grad_f"))})
             self._solvers[key] = ca.nlpsol("global_warm" if warm else "global", "ipopt", self.nlp, opts)
             self.build_s += time.perf_counter() - t0
         return self._solvers[key]
@@ -288,12 +297,12 @@ class WholeTrajectoryNLP:
         return rho1
 
     def solve(self, rho1_start, sign: float, stage: int = 0, t_cap: float = 1e9, warm: bool = False,
-              max_iter: int | None = None, monotone: bool | None = None):
+              max_iter: int | None = None, monotone: bool = True):
         """Solve from a start; returns ``(rho1 (N, 3), t, stats)``. ``stats['success']``
         is IPOPT's verdict; the last iterate is returned even when IPOPT failed, so that
-        the caller can check it and keep the best feasible one. ``monotone`` (default:
-        stage 2 only) selects IPOPT's monotone barrier update (:data:`IPOPT_MONOTONE`)."""
-        solver = self.solver(warm, max_iter, stage == 1 if monotone is None else monotone)
+        the caller can check it and keep the best feasible one. ``monotone`` selects IPOPT's
+        monotone barrier update (:data:`IPOPT_MONOTONE`, the default), else its adaptive one."""
+        solver = self.solver(warm, max_iter, monotone)
         nf, nh, N = self._n
         t0 = time.perf_counter()
         x0 = self.start_vector(rho1_start)
