@@ -22,10 +22,10 @@ from .whole_trajectory import WholeTrajectoryNLP, verdict
 #: first: seen, 11 and 21 held, a round that added every pose above the refined value grew
 #: to 704 poses and took 224 s).
 BOUND_WITHIN, BOUND_ROUNDS, BOUND_ADD = 0.95, 4, 64
-#: Wall time of the whole bound: the bound is a figure in the stats, never the solution, so a
+#: Wall-time net of a bound solve: the bound is a figure in the stats, never the solution, so a
 #: net that binds changes no result (seen: the uncoupled NLP over all 801 poses with 11 held,
-#: 21 iterations in 600 s; on the deciding poses only it takes seconds). No solve starts
-#: once it is spent, and each is netted at what was left when its round began.
+#: 21 iterations in 600 s; on the deciding poses only, at most BOUND_ADD more a round, it takes
+#: seconds). Its budget is counted in iterations, so that it is repeatable; the net is a safety net.
 BOUND_WALL_S = 10.0
 #: Iterations of a bound solve (seen: 500 without convergence with 21 held, 140 poses; 12 to 71 elsewhere).
 BOUND_MAX_ITER = 150
@@ -40,10 +40,11 @@ def lower_bound(scenario, case, model, tr, F, relax, stats, result=None):
     :data:`BOUND_WITHIN` of the largest), started from the grid's best points, the
     poses whose grid value exceeds the refined value added until there are none (a
     subset's value is a relaxation too); the bound is the smaller of the two signs'.
-    ``result``, ``(rho1 (N, 3), sign)`` of the NLP's solution, is a second start for its
-    sign: the solution is feasible for the relaxation, so the refined value never exceeds
-    its force. Each solve uses IPOPT's monotone barrier update, and the adaptive one if
-    that fails (each failed on one combination of the seed where the other converged).
+    ``result``, ``(rho1 (N, 3), sign)`` of the NLP's solution, is feasible for the
+    relaxation: for its sign, its own largest force on the refined poses is a value too,
+    and it is the first start, so the refined value never exceeds the result's force.
+    Each solve uses IPOPT's monotone barrier update, and the adaptive one if that fails
+    (each failed on one combination of the seed where the other converged).
     A local refinement of a grid value: not a certificate (see docs/whole_trajectory_evidence.md)."""
     t0 = time.perf_counter()
     s = GlobalSettings.of(scenario)
@@ -52,24 +53,20 @@ def lower_bound(scenario, case, model, tr, F, relax, stats, result=None):
     per_sign = {}
     for sg, (grid_value, rho1, per_pose) in sorted(relax.items()):
         S_ = np.flatnonzero(per_pose >= BOUND_WITHIN * grid_value)
-        entry = {"grid_N": grid_value, "N": None, "iterations": 0, "solves": 0, "rounds": 0}
+        entry = {"grid_N": grid_value, "N": None, "iterations": 0, "solves": 0, "rounds": 0, "poses_refined": 0}
         verdicts = []
+        own = result is not None and result[1] == sg
         for _ in range(BOUND_ROUNDS):
-            left = BOUND_WALL_S - (time.perf_counter() - t0)
-            if left <= 0:
-                break
             sub = tr.subset(S_)
             nlp = WholeTrajectoryNLP(model, case.fixed, sub, F[S_], (lo, hi), scenario.manipulator.max_speed_m_s,
                                      margin, "condensed", "none",
                                      {"ipopt.max_iter": BOUND_MAX_ITER,
-                                      "ipopt.max_wall_time": min(s.ipopt_max_wall_s, left)},
+                                      "ipopt.max_wall_time": min(s.ipopt_max_wall_s, BOUND_WALL_S)},
                                      coupled=False)
-            starts = [rho1[S_]] + ([result[0][S_]] if result is not None and result[1] == sg else [])
-            values = []
-            for r0 in starts:
+            # the result, restricted to these poses, is a point of the relaxation: its force is a value
+            values = [max_force(pose_table(model, sub, F[S_], result[0][S_]))] if own else []
+            for r0 in ([result[0][S_]] if own else []) + [rho1[S_]]:
                 for monotone in (True, False):
-                    if time.perf_counter() - t0 >= BOUND_WALL_S:
-                        break
                     r, _, st = nlp.solve(r0, sg, stage=0, warm=True, monotone=monotone)
                     steps = pose_table(model, sub, F[S_], r)
                     ok = (st["success"] and np.all(np.isfinite(steps["det_J2"]))
@@ -88,7 +85,7 @@ def lower_bound(scenario, case, model, tr, F, relax, stats, result=None):
             if not more.size:  # every other pose's grid value, an upper estimate of its own, is below
                 break
             S_ = np.union1d(S_, more[np.argsort(-per_pose[more], kind="stable")][:BOUND_ADD])
-        entry["ipopt"] = ", ".join(dict.fromkeys(verdicts))
+        entry["ipopt"] = ", ".join(dict.fromkeys(verdicts))  # the distinct verdicts, in order
         per_sign["+" if sg > 0 else "-"] = entry
     vals = [v["N"] for v in per_sign.values()]
     bound = None if not vals or None in vals else min(vals)

@@ -248,8 +248,10 @@ class WholeTrajectoryNLP:
         self.constraint_groups = [(name, int(gg.shape[0])) for name, gg, _, _ in c.groups]
         self.build_s = time.perf_counter() - t0
 
-    def solver(self, warm: bool, max_iter: int | None = None, monotone: bool = False) -> ca.Function:
-        """The IPOPT ``nlpsol``, created once per option set and reused for every start."""
+    def solver(self, warm: bool, max_iter: int | None = None, monotone: bool = True) -> ca.Function:
+        """The IPOPT ``nlpsol``, created once per option set and reused for every start. Its
+        options are IPOPT's only (``ipopt.*``): none changes how the derivatives are generated,
+        so the first solver's are shared (those it has: no Hessian under a limited-memory one)."""
         key = (warm, max_iter, monotone)
         if key not in self._solvers:
             t0 = time.perf_counter()
@@ -263,7 +265,8 @@ class WholeTrajectoryNLP:
                 # again took 1.0 to 1.4 s of the 1.6 to 2.0 s of an nlpsol (seed, 801 poses)
                 first = next(iter(self._solvers.values()))
                 opts.update({name: first.get_function(f"nlp_{f}") for name, f in
-                             (("hess_lag", "hess_l"), ("jac_g", "jac_g"), ("grad_f", "grad_f"))})
+                             (("hess_lag", "hess_l"), ("jac_g", "jac_g"), ("grad_f", "grad_f"))
+                             if first.has_function(f"nlp_{f}")})
             self._solvers[key] = ca.nlpsol("global_warm" if warm else "global", "ipopt", self.nlp, opts)
             self.build_s += time.perf_counter() - t0
         return self._solvers[key]
