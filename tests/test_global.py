@@ -270,3 +270,41 @@ def test_a_stalled_restoration_phase_is_reported(monkeypatch):
     assert r.status == "failed: IPOPT Restoration_Stalled", r.status
     assert all(x["ipopt"] == "Restoration_Stalled" for x in r.stats["starts"]), r.stats["starts"]
     json.dumps(r.summary())  # no array left in the stats
+
+
+@pytest.mark.parametrize("fixed", [[], ["21", "31"]])
+def test_lower_bound_is_given_and_never_above_the_result(fixed):
+    """The relaxation without coupling between poses: the result is one of its points, so the
+    refined value is at most the result's force (stage 1's here: second_stage none), and the gap
+    is (result - bound) / result; every sign's entry holds the documented fields."""
+    from prpr_nlp import api
+    d = _short()
+    d["solver"].update(lower_bound=True, second_stage="none")
+    sc = S.from_dict(d | {"cases": [{"method": "global", "fixed": fixed}]})
+    res = api.solve(sc, "global", fixed)
+    assert res.ok, res.status
+    st = res.stats
+    bound = st["lower_bound_N"]
+    assert bound is not None and 0 < bound <= res.max_force_N * (1 + 1e-9)
+    assert st["gap"] == pytest.approx((res.max_force_N - bound) / res.max_force_N, abs=1e-12)
+    signs = st["lower_bound"]["signs"]
+    assert min(e["N"] for e in signs.values()) == bound
+    for e in signs.values():
+        assert {"grid_N", "N", "iterations", "solves", "rounds", "poses_refined", "ipopt"} <= set(e)
+        assert e["rounds"] >= 1 and e["solves"] >= 1 and e["poses_refined"] >= 1
+
+
+def test_lower_bound_keeps_the_results_own_value_when_every_refinement_fails(monkeypatch):
+    """With one IPOPT iteration a solve, no refinement converges: the result's own force on the
+    refined poses, a point of the relaxation, is still a value, never above the result."""
+    from prpr_nlp import api
+    from prpr_nlp.methods import lower_bound as lb
+    monkeypatch.setattr(lb, "BOUND_MAX_ITER", 1)
+    d = _short(41)
+    d["solver"].update(lower_bound=True, second_stage="none")
+    sc = S.from_dict(d | {"cases": [{"method": "global", "fixed": ["31"]}]})
+    res = api.solve(sc, "global", ["31"])
+    assert res.ok, res.status
+    own = res.stats["lower_bound"]["signs"]["+" if res.stats["det_sign"] > 0 else "-"]
+    assert "Maximum_Iterations_Exceeded" in own["ipopt"] and own["N"] is not None
+    assert own["N"] <= res.max_force_N * (1 + 1e-9)
