@@ -13,7 +13,7 @@ import time
 import numpy as np
 
 from ..evaluation.feasibility import feasibility_violation
-from ..evaluation.metrics import max_force, pose_table
+from ..evaluation.metrics import actuator_arrays, max_force, pose_table
 from .settings import GlobalSettings
 from .whole_trajectory import WholeTrajectoryNLP, verdict
 
@@ -56,6 +56,8 @@ def lower_bound(scenario, case, model, tr, F, relax, stats, result=None):
         entry = {"grid_N": grid_value, "N": None, "iterations": 0, "solves": 0, "rounds": 0, "poses_refined": 0}
         verdicts = []
         own = result is not None and result[1] == sg
+        if own:  # the result's largest |tau| at each pose, once: its value on any subset of the poses
+            own_force = np.abs(actuator_arrays(pose_table(model, tr, F, result[0]))[1]).max(axis=1)
         for _ in range(BOUND_ROUNDS):
             sub = tr.subset(S_)
             nlp = WholeTrajectoryNLP(model, case.fixed, sub, F[S_], (lo, hi), scenario.manipulator.max_speed_m_s,
@@ -64,7 +66,7 @@ def lower_bound(scenario, case, model, tr, F, relax, stats, result=None):
                                       "ipopt.max_wall_time": min(s.ipopt_max_wall_s, BOUND_WALL_S)},
                                      coupled=False)
             # the result, restricted to these poses, is a point of the relaxation: its force is a value
-            values = [max_force(pose_table(model, sub, F[S_], result[0][S_]))] if own else []
+            values = [float(own_force[S_].max())] if own else []
             for r0 in ([result[0][S_]] if own else []) + [rho1[S_]]:
                 for monotone in (True, False):
                     r, _, st = nlp.solve(r0, sg, stage=0, warm=True, monotone=monotone)
