@@ -108,7 +108,14 @@ def _min_eigenvalue(A, n: int):
 
 
 def _newton_iteration(obj: ca.Function, n: int):
-    """SX function of one projected-Newton iteration on the box ``[l, u]``."""
+    """Function of one projected-Newton iteration on the box ``[l, u]``.
+
+    The line search tries the full (capped) step first and evaluates the 19 shorter ones
+    only when it fails: a CasADi conditional between two SX functions, because an SX
+    function evaluates every branch. Nearly every iteration takes the full step, and the
+    eager search was 45 % of a pass (seed spiral, 801 poses). The step chosen is the same:
+    the longest of ``alpha = 1, 1/2, ...`` that meets Armijo's condition.
+    """
     x, l, u, radius = ca.SX.sym("x", n), ca.SX.sym("l", n), ca.SX.sym("u", n), ca.SX.sym("radius")
     rho1, P, phi, F, sgn = ca.SX.sym("rho1", 3), ca.SX.sym("P", 2), ca.SX.sym("phi"), ca.SX.sym("F", 3), \
         ca.SX.sym("sgn")
@@ -139,22 +146,39 @@ def _newton_iteration(obj: ca.Function, n: int):
     # as IPOPT would not reach. Full capped steps double the radius.
     dn = ca.fmax(ca.mmax(ca.fabs(d)), 1e-300)
     d_cap = d * ca.fmin(1, radius / dn)
-    x_new, found, r_new = x, 0, radius
-    for j in reversed(range(LINE_SEARCH)):
+
+    def trial(j):
         xj = ca.fmin(ca.fmax(x + 2.0 ** -j * d_cap, l), u)
-        fj = obj(xj, *args)[0]
-        ok = fj <= f0 + 1e-4 * ca.dot(g, xj - x)
-        x_new = ca.if_else(ok, xj, x_new)
-        found = ca.if_else(ok, 1, found)
+        ok = obj(xj, *args)[0] <= f0 + 1e-4 * ca.dot(g, xj - x)
         grown = ca.if_else(dn > radius, 2 * radius, radius) if j == 0 else 2.0 ** -j * ca.fmin(radius, dn)
-        r_new = ca.if_else(ok, ca.fmax(grown, 1e-12), r_new)
-    moved = ca.mmax(ca.fabs(x_new - x)) > 1e-14
+        return xj, ok, ca.fmax(grown, 1e-12)
+
+    x_full, ok_full, r_full = trial(0)
     # Converged: the projected gradient is tiny, or the Newton decrement is below what
     # round-off in f can resolve (a narrow valley near a singularity stalls the line
     # search there although the scaled gradient is not yet tiny).
     decrement = ca.fabs(ca.dot(g, d)) / (1 + ca.fabs(f0))
     converged = ca.logic_or(pg <= CONVERGED_M, decrement <= DECREMENT_TOL)
-    return ca.Function("newton_iteration", [x, radius, l, u, *args], [x_new, r_new, moved, converged])
+    ins = [x, radius, l, u, *args]
+    head = ca.Function("newton_head", ins, [x_full, ok_full, r_full, d_cap, dn, f0, g, converged])
+    # The shorter steps, alpha = 1/2 ... : the longest that passes wins (it is assigned
+    # last); none passing leaves x and the radius. Both branches take the same inputs.
+    d_cap, dn, f0, g = ca.SX.sym("d_cap", n), ca.SX.sym("dn"), ca.SX.sym("f0"), ca.SX.sym("g", n)
+    xf, rf = ca.SX.sym("x_full", n), ca.SX.sym("r_full")
+    x_new, r_new = x, radius
+    for j in reversed(range(1, LINE_SEARCH)):
+        xj, ok, rj = trial(j)
+        x_new, r_new = ca.if_else(ok, xj, x_new), ca.if_else(ok, rj, r_new)
+    branch_ins = [*ins, d_cap, dn, f0, g, xf, rf]
+    back = ca.Function("backtrack", branch_ins, [x_new, r_new])
+    accept = ca.Function("full_step", branch_ins, [xf, rf])
+    line_search = ca.Function.conditional("line_search", [back, accept], back)
+    ins = [ca.MX.sym("x", n), ca.MX.sym("radius"), ca.MX.sym("l", n), ca.MX.sym("u", n), ca.MX.sym("rho1", 3),
+           ca.MX.sym("P", 2), ca.MX.sym("phi"), ca.MX.sym("F", 3), ca.MX.sym("sgn")]
+    x_full, ok_full, r_full, d_cap, dn, f0, g, converged = head(*ins)
+    x_new, r_new = line_search(ok_full, *ins, d_cap, dn, f0, g, x_full, r_full)
+    moved = ca.mmax(ca.fabs(x_new - ins[0])) > 1e-14
+    return ca.Function("newton_iteration", ins, [x_new, r_new, moved, converged])
 
 
 def _skip_when_done(it: ca.Function, n: int) -> ca.Function:
@@ -169,6 +193,33 @@ def _skip_when_done(it: ca.Function, n: int) -> ca.Function:
     run = ca.Function("iterate", ins, [x_new, r_new, stop, converged, iters + moved])
     skip = ca.Function("skip", ins, [x, radius, done, conv, iters])
     return ca.Function.conditional("newton_or_skip", [run, skip], run)
+
+
+#: Unrolled iterations grouped in blocks of this many, a block skipped whole once the pose is done:
+#: a pose converges in about 6 of its 40, and 34 skips a pose each cost a call.
+ITERATION_BLOCK = 8
+
+
+def _iterations(guarded: ca.Function, n: int, count: int) -> ca.Function:
+    """``count`` guarded iterations, in blocks of :data:`ITERATION_BLOCK` that are skipped
+    whole when ``done`` is set at their start. The same iterates as ``count`` guarded calls."""
+    ins = [ca.MX.sym("x", n), ca.MX.sym("radius"), ca.MX.sym("done"), ca.MX.sym("conv"), ca.MX.sym("iters"),
+           ca.MX.sym("l", n), ca.MX.sym("u", n), ca.MX.sym("rho1", 3), ca.MX.sym("P", 2), ca.MX.sym("phi"),
+           ca.MX.sym("F", 3), ca.MX.sym("sgn")]
+    blocks = {}
+    for size in {min(ITERATION_BLOCK, count), count % ITERATION_BLOCK} - {0}:
+        state, rest = ins[:5], ins[5:]
+        for _ in range(size):
+            state = guarded(state[2], *state, *rest)
+        run = ca.Function(f"block{size}", ins, state)
+        skip = ca.Function(f"skip{size}", ins, ins[:5])
+        blocks[size] = ca.Function.conditional(f"block{size}_or_skip", [run, skip], run)
+    state, rest, left = ins[:5], ins[5:], count
+    while left:
+        size = min(ITERATION_BLOCK, left)
+        state = blocks[size](state[2], *state, *rest)
+        left -= size
+    return ca.Function("newton_iterations", ins, state)
 
 
 class Step2:
@@ -215,10 +266,8 @@ class Step2:
             # Unrolled iterations; once converged (or stalled at round-off) the rest are
             # skipped by a switch, so that a pose costs only the iterations it needs.
             guarded = _skip_when_done(it, len(free))
-            done, radius = ca.MX(0), ca.MX(s.trust_radius_m)
-            for _ in range(s.newton_iterations):
-                x, radius, done, conv, iters = guarded(done, x, radius, done, conv, iters, l, u, rho1p, P, phi,
-                                                       F, sgn)
+            x, radius, done, conv, iters = _iterations(guarded, len(free), s.newton_iterations)(
+                x, s.trust_radius_m, 0, conv, iters, l, u, rho1p, P, phi, F, sgn)
             rho1 = ca.vertcat(*[x[free.index(i)] if i in free else rho1p[i] for i in range(3)])
         else:
             rho1 = rho1p
