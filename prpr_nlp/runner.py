@@ -82,13 +82,31 @@ def _run_one(scenario, case):
     return run_case(scenario, case, tr, scenario.build_wrench(tr))
 
 
+#: Relative cost of a case by method, for the order in which a parallel run submits them: the
+#: longest first, so that no long case starts last while the other workers idle (LPT). Seed
+#: spiral, 801 poses, one core: ``global`` 5 to 31 s a case, ``ppmp`` with step 1 2 to 8 s,
+#: a given start, ``ppmp-initial-pose`` and ``evaluate`` under half a second.
+_COST_RANK = {"global": 0, "ppmp": 1}
+
+
+def submission_order(cases) -> list[int]:
+    """Indices of ``cases``, the expected longest first (:data:`_COST_RANK`), the scenario's
+    order kept within a rank. Only when cases run in parallel: results do not depend on it."""
+    def rank(j):
+        c = cases[j]
+        r = _COST_RANK.get(c.method, 2)
+        return r if not (c.method == "ppmp" and c.initial == "given") else 2
+    return sorted(range(len(cases)), key=rank)
+
+
 def run_cases(scenario, cases, tr, F, jobs: int, on_result) -> None:
     """Run ``cases``, calling ``on_result(index, CaseResult)`` as each one finishes.
 
     With ``jobs > 1`` the cases run in that many processes (``spawn``: a fresh
     interpreter each, no CasADi state inherited), each granted its share of the
-    cores. Every case is a deterministic function of the scenario alone, so the
-    results equal a serial run's. A KeyboardInterrupt stops the workers and
+    cores, and the cases are submitted the expected longest first (:func:`submission_order`).
+    Every case is a deterministic function of the scenario alone, so the results equal a
+    serial run's. A KeyboardInterrupt stops the workers and
     propagates; what finished has been handed to ``on_result``.
     """
     if jobs <= 1 or len(cases) <= 1:
@@ -100,7 +118,7 @@ def run_cases(scenario, cases, tr, F, jobs: int, on_result) -> None:
     pool = ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn"),
                                initializer=_worker_init, initargs=(share, os.getpid()))
     try:
-        pending = {pool.submit(_run_one, scenario, case): j for j, case in enumerate(cases)}
+        pending = {pool.submit(_run_one, scenario, cases[j]): j for j in submission_order(cases)}
         while pending:
             done, _ = wait(pending, return_when=FIRST_COMPLETED)
             for fut in sorted(done, key=pending.get):

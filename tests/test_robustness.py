@@ -235,3 +235,20 @@ def test_out_on_a_file_is_one_line_and_status_2_before_any_solve(tmp_path, where
     p = run_cli("run", ROOT / "configs" / "spiral.yaml", "--out", out, "--methods", "evaluate")
     assert p.returncode == 2 and p.stderr.strip() == message.format(out=out, file=file)
     assert file.read_text() == "keep me\n"
+
+
+def test_a_parallel_run_submits_the_longest_cases_first():
+    """LPT: the whole-trajectory NLP, then the PPMP with its step-1 search, then the rest
+    (given starts, the original method, evaluations), each group in the scenario's order."""
+    import prpr_nlp
+    from prpr_nlp.runner import submission_order
+
+    cases = prpr_nlp.load_scenario(ROOT / "configs" / "spiral.yaml").cases
+    order = submission_order(cases)
+    assert sorted(order) == list(range(len(cases)))
+    ranks = [0 if cases[j].method == "global" else
+             1 if cases[j].method == "ppmp" and cases[j].initial != "given" else 2 for j in order]
+    assert ranks == sorted(ranks) and ranks.count(0) == 8 and ranks.count(1) == 16
+    for r in (0, 1, 2):
+        group = [j for j, k in zip(order, ranks) if k == r]
+        assert group == sorted(group)
