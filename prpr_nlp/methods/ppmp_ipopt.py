@@ -16,7 +16,7 @@ import numpy as np
 from .. import interrupt
 from ..model import Model
 from ..model.combinations import free_indices
-from .threads import limit_ipopt_blas_threads
+from .threads import prepare_ipopt
 
 
 class Step2Ipopt:
@@ -30,7 +30,7 @@ class Step2Ipopt:
         rho1 = ca.vertcat(*[x[self.free.index(i)] if i in self.free else held[i] for i in range(3)])
         ex = model.expressions(P, phi, rho1, F)
         f = ca.sumsqr(ex["tau1"]) + ca.sumsqr(ex["tau2"])  # Eq. (6)
-        limit_ipopt_blas_threads()
+        prepare_ipopt()
         self.solver = ca.nlpsol("ppmp_pose", "ipopt", {"x": x, "p": par, "f": f, "g": ex["rho2"]},
                                 {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
                                  "ipopt.tol": 1e-10, "ipopt.max_iter": 500}) if n else None

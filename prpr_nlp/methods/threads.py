@@ -1,4 +1,5 @@
-"""Threads: how many parallel evaluations a method may use, and the BLAS under IPOPT.
+"""Threads: how many parallel evaluations a method may use; and the process under IPOPT
+(its BLAS threads, and where glibc puts MUMPS's factors: :func:`prepare_ipopt`).
 
 Nothing here touches the environment of the user's process. The number of
 threads travels as a value (the scenario's ``solver.threads``, else what the
@@ -55,3 +56,45 @@ def limit_ipopt_blas_threads() -> None:
             return
         except (OSError, AttributeError):
             continue
+
+
+_malloc_set = False
+
+#: glibc's ``mallopt`` parameters (malloc.h) and the values set: allocations up to 1 GiB come
+#: from the heap, and up to 1 GiB of freed memory stays there for the next one.
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3
+_KEEP_BYTES = 1 << 30
+
+
+def keep_factor_memory() -> None:
+    """Let glibc keep MUMPS's freed factors for the next factorisation, set once.
+
+    MUMPS allocates each factorisation's factors anew (10 to 40 MB at 801 poses, two or
+    three factorisations an IPOPT iteration). Above glibc's mmap threshold (32 MB at most,
+    adjusted as blocks are freed) every such block is mapped and unmapped, and the kernel
+    zeroes its pages each time: measured, 2.0 to 2.2 s of system time in a 15 s stage 2
+    (seed, none held), none with this setting (12.0 s, the same 239 iterations and
+    energy). The price: up to 1 GiB of freed memory may stay with the process instead of
+    going back to the system. Not on other C libraries, and a user's own
+    ``MALLOC_MMAP_THRESHOLD_``, ``MALLOC_TRIM_THRESHOLD_`` or ``GLIBC_TUNABLES`` wins.
+    """
+    global _malloc_set
+    if _malloc_set or any(os.environ.get(v) for v in ("MALLOC_MMAP_THRESHOLD_", "MALLOC_TRIM_THRESHOLD_",
+                                                        "GLIBC_TUNABLES")):
+        return
+    _malloc_set = True
+    try:
+        libc = ctypes.CDLL(None)
+    except OSError:
+        return
+    # glibc only: the parameters' numbers are glibc's, another C library's mallopt means other things
+    if hasattr(libc, "gnu_get_libc_version") and hasattr(libc, "mallopt"):
+        libc.mallopt(_M_MMAP_THRESHOLD, _KEEP_BYTES)
+        libc.mallopt(_M_TRIM_THRESHOLD, _KEEP_BYTES)
+
+
+def prepare_ipopt() -> None:
+    """What the process needs before its first IPOPT solve: one BLAS thread
+    (:func:`limit_ipopt_blas_threads`) and MUMPS's factors kept (:func:`keep_factor_memory`)."""
+    limit_ipopt_blas_threads()
+    keep_factor_memory()

@@ -43,7 +43,7 @@ from .. import interrupt
 from ..model import Model
 from ..model.combinations import free_indices, held_indices
 from ..model.trajectory import along_segments
-from .threads import limit_ipopt_blas_threads
+from .threads import prepare_ipopt
 
 
 def pose_function(model: Model, lifted: bool) -> ca.Function:
@@ -259,7 +259,7 @@ class WholeTrajectoryNLP:
                     **self.ipopt_options}
             if max_iter is not None:
                 opts["ipopt.max_iter"] = max_iter
-            limit_ipopt_blas_threads()
+            prepare_ipopt()
             if self._solvers:
                 # the derivatives depend on the problem, not on IPOPT's options: generating them
                 # again took 1.0 to 1.4 s of the 1.6 to 2.0 s of an nlpsol (seed, 801 poses)
