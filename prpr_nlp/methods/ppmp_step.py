@@ -238,10 +238,10 @@ class Step2:
     def _build_step(self) -> ca.Function:
         s, model, free = self.settings, self.model, self.free
         lo, hi = s.stroke
-        state = ca.MX.sym("state", 6)  # [rho1; rho2] of the previous pose
-        P, phi, F, dt, sgn = ca.MX.sym("P", 2), ca.MX.sym("phi"), ca.MX.sym("F", 3), ca.MX.sym("dt"), \
-            ca.MX.sym("sgn")
-        rho1p, rho2p = state[:3], state[3:]
+        # Before and after the iterations, scalar expressions in SX functions: the MX virtual
+        # machine evaluates one node at a time, and as MX they were 12 of a pass's 20 us a pose.
+        state, P, phi, dt = ca.SX.sym("state", 6), ca.SX.sym("P", 2), ca.SX.sym("phi"), ca.SX.sym("dt")
+        rho1p, rho2p = state[:3], state[3:]  # [rho1; rho2] of the previous pose
         reach = s.max_speed * dt
         a, p, c = distal_quadratic(model)(P, phi)
         lo2, hi2 = ca.fmax(lo, rho2p - reach), ca.fmin(hi, rho2p + reach)
@@ -257,23 +257,30 @@ class Step2:
             else:
                 r2 = ca.sqrt(a[i] * rho1p[i] ** 2 - 2 * p[i] * rho1p[i] + c[i])
                 feasible = ca.logic_and(feasible, ca.logic_and(r2 >= lo2[i] - 1e-12, r2 <= hi2[i] + 1e-12))
-        iters, conv = ca.MX(0), ca.MX(1)  # a pose with no free base length has nothing to solve
+        l = u = x = ca.SX(0, 1)
         if free:
             l, u = ca.vertcat(*lbs), ca.vertcat(*ubs)
             u = ca.fmax(u, l)  # an empty interval is reported by `feasible`; keep the box well formed
             x = ca.fmin(ca.fmax(rho1p[free], l), u)
+        bounds = ca.Function("ppmp_bounds", [state, P, phi, dt], [l, u, x, feasible])
+        xs = ca.SX.sym("x", len(free))
+        rho1 = ca.vertcat(*[xs[free.index(i)] if i in free else rho1p[i] for i in range(3)])
+        rho2 = model.expressions(P, phi, rho1, ca.DM.zeros(3))["rho2"]
+        after = ca.Function("ppmp_next", [xs, state, P, phi], [ca.vertcat(rho1, rho2)])
+
+        state, P, phi, F, dt, sgn = ca.MX.sym("state", 6), ca.MX.sym("P", 2), ca.MX.sym("phi"), \
+            ca.MX.sym("F", 3), ca.MX.sym("dt"), ca.MX.sym("sgn")
+        l, u, x, feasible = bounds(state, P, phi, dt)
+        iters, conv = ca.MX(0), ca.MX(1)  # a pose with no free base length has nothing to solve
+        if free:
             it = _newton_iteration(pose_objective(model, self.fixed, s), len(free))
             # Unrolled iterations; once converged (or stalled at round-off) the rest are
             # skipped by a switch, so that a pose costs only the iterations it needs.
             guarded = _skip_when_done(it, len(free))
             x, radius, done, conv, iters = _iterations(guarded, len(free), s.newton_iterations)(
-                x, s.trust_radius_m, 0, conv, iters, l, u, rho1p, P, phi, F, sgn)
-            rho1 = ca.vertcat(*[x[free.index(i)] if i in free else rho1p[i] for i in range(3)])
-        else:
-            rho1 = rho1p
-        rho2 = model.expressions(P, phi, rho1, ca.DM.zeros(3))["rho2"]
+                x, s.trust_radius_m, 0, conv, iters, l, u, state[:3], P, phi, F, sgn)
         return ca.Function("ppmp_step", [state, P, phi, F, dt, sgn],
-                           [ca.vertcat(rho1, rho2), feasible, conv, iters],
+                           [after(x, state, P, phi), feasible, conv, iters],
                            ["state", "P", "phi", "F", "dt", "sgn"], ["next", "feasible", "converged", "iters"])
 
     def pass_function(self, n_poses: int) -> ca.Function:
