@@ -308,3 +308,19 @@ def test_lower_bound_keeps_the_results_own_value_when_every_refinement_fails(mon
     own = res.stats["lower_bound"]["signs"]["+" if res.stats["det_sign"] > 0 else "-"]
     assert "Maximum_Iterations_Exceeded" in own["ipopt"] and own["N"] is not None
     assert own["N"] <= res.max_force_N * (1 + 1e-9)
+
+
+@pytest.mark.parametrize("env, expected", [({}, "True"), ({"MALLOC_TRIM_THRESHOLD_": "131072"}, "False"),
+                                           ({"GLIBC_TUNABLES": "glibc.malloc.trim_threshold=131072"}, "False")])
+def test_malloc_is_set_only_where_the_user_did_not(env, expected):
+    """keep_factor_memory sets glibc's thresholds once (on glibc), and never over a user's own."""
+    import os
+    import subprocess
+    import sys
+
+    code = ("from prpr_nlp.methods import threads; threads.keep_factor_memory(); threads.keep_factor_memory(); "
+            "print(threads._malloc_set)")
+    base = {k: v for k, v in os.environ.items() if not k.startswith(("MALLOC_", "GLIBC_TUNABLES"))}
+    p = subprocess.run([sys.executable, "-c", code], env={**base, **env}, capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr
+    assert p.stdout.strip() == expected
