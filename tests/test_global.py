@@ -310,17 +310,37 @@ def test_lower_bound_keeps_the_results_own_value_when_every_refinement_fails(mon
     assert own["N"] <= res.max_force_N * (1 + 1e-9)
 
 
-@pytest.mark.parametrize("env, expected", [({}, "True"), ({"MALLOC_TRIM_THRESHOLD_": "131072"}, "False"),
-                                           ({"GLIBC_TUNABLES": "glibc.malloc.trim_threshold=131072"}, "False")])
-def test_malloc_is_set_only_where_the_user_did_not(env, expected):
-    """keep_factor_memory sets glibc's thresholds once (on glibc), and never over a user's own."""
+_FAKE_LIBC = """
+import ctypes, json, sys
+from prpr_nlp.methods import threads
+calls = []
+class Libc:
+    def gnu_get_libc_version(self):
+        return b"2.36"
+    def mallopt(self, param, value):
+        calls.append([param, value])
+        return int(value <= int(sys.argv[1]))
+ctypes.CDLL = lambda name: Libc()
+threads.keep_factor_memory()
+threads.keep_factor_memory()
+print(json.dumps([calls, threads.malloc_kept]))
+"""
+
+
+@pytest.mark.parametrize("env, limit, calls, kept", [
+    ({}, 1 << 30, [[-3, 1 << 30], [-1, 1 << 30]], True),  # mmap then trim threshold, once
+    ({}, 32 << 20, [[-3, 1 << 30]], False),  # glibc < 2.35 refuses 1 GiB: nothing else is changed
+    ({"MALLOC_TRIM_THRESHOLD_": "131072"}, 1 << 30, [], False),  # the user's own settings win
+    ({"MALLOC_MMAP_THRESHOLD_": "131072"}, 1 << 30, [], False),
+    ({"GLIBC_TUNABLES": "glibc.malloc.trim_threshold=131072"}, 1 << 30, [], False)])
+def test_malloc_thresholds_are_set_once_and_never_over_the_users(env, limit, calls, kept):
+    """keep_factor_memory (glibc's mallopt, before the first IPOPT solve), through a stand-in C library."""
     import os
     import subprocess
     import sys
 
-    code = ("from prpr_nlp.methods import threads; threads.keep_factor_memory(); threads.keep_factor_memory(); "
-            "print(threads._malloc_set)")
     base = {k: v for k, v in os.environ.items() if not k.startswith(("MALLOC_", "GLIBC_TUNABLES"))}
-    p = subprocess.run([sys.executable, "-c", code], env={**base, **env}, capture_output=True, text=True)
+    p = subprocess.run([sys.executable, "-c", _FAKE_LIBC, str(limit)], env={**base, **env}, capture_output=True,
+                       text=True)
     assert p.returncode == 0, p.stderr
-    assert p.stdout.strip() == expected
+    assert json.loads(p.stdout) == [calls, kept]

@@ -92,7 +92,8 @@ def _many_cases(tmp_path, n=6):
     d = spiral_dict(41)
     d["cases"] = [{"id": f"c{j}", "method": "ppmp", "initial": "given",
                    "initial_rho1_m": [0.054 + 0.01 * j, 0.202, 0.290]} for j in range(n)]
-    # a slower case last, so that the signal always finds work unfinished
+    # a slower case, so that the signal always finds work unfinished: last with --jobs 1, and with --jobs 2
+    # submitted first (runner.submission_order), still running while the others finish one by one
     d["cases"].append({"id": "last", "method": "global", "fixed": ["11", "21"]})
     return write_yaml(tmp_path / "many.yaml", d)
 
@@ -252,3 +253,21 @@ def test_a_parallel_run_submits_the_longest_cases_first():
     for r in (0, 1, 2):
         group = [j for j, k in zip(order, ranks) if k == r]
         assert group == sorted(group)
+
+
+def test_a_parallel_run_returns_every_case_in_the_scenarios_order():
+    """The cases go to the workers in another order (longest first); the results come back in the scenario's."""
+    import prpr_nlp
+
+    d = spiral_dict(41)
+    d["cases"] = [{"id": "given", "method": "ppmp", "initial": "given", "initial_rho1_m": [0.054, 0.202, 0.290]},
+                  {"id": "evaluate", "method": "evaluate", "fixed": ["11", "21", "31"],
+                   "initial_rho1_m": [0.29, 0.29, 0.29]},
+                  {"id": "step1", "method": "ppmp", "fixed": ["11", "31"]},
+                  {"id": "global", "method": "global", "fixed": ["11", "21", "31"]}]
+    sc = prpr_nlp.load_scenario(d)
+    parallel, serial = prpr_nlp.run(sc, jobs=2), prpr_nlp.run(sc, jobs=1)
+    assert [c.case for c in parallel] == ["given", "evaluate", "step1", "global"]
+    assert [c.method for c in parallel] == ["ppmp", "evaluate", "ppmp", "global"]
+    for a, b in zip(parallel, serial):
+        assert (a.case, a.status, a.max_force_N, a.energy_J) == (b.case, b.status, b.max_force_N, b.energy_J)
