@@ -196,7 +196,9 @@ def run(scenario: Scenario, out=None, methods=None, jobs: int = 1, progress=None
     methods : sequence of str, optional
         Keep only the cases of these methods (a resume keeps the other cases of the folder too).
     jobs : int
-        Cases run in parallel, in separate processes; results equal a serial run's.
+        Cases run in parallel, in separate processes, submitted the expected longest first
+        (``global``, then ``ppmp`` with step 1, then the rest); results equal a serial run's and
+        keep the scenario's order.
     progress : callable, optional
         Called with each finished :class:`CaseResult` and the count ``(done, total)``; on a
         resume, first with ``None`` and the count of the cases kept.
