@@ -67,6 +67,7 @@ solver:
   guard_margin: 0.002           # |det(J2)| kept above this when guarded, and by global
   formulation: lifted           # global: tau2 variables with J2^T tau2 = F (or condensed: tau2 = J2^-T F)
   dp_grid_m: 0.014              # global: cell of the dynamic-programming initialiser
+  dp_start_grids_m: []          # global: further DP grids, the best path of each refined too
   global_refine: 2              # global: best starts refined by IPOPT
   global_ppmp_step1: false      # global: also start from the PPMP's step 1 (slower)
   ipopt_max_iter: 500           # global: IPOPT budget per stage-1 solve

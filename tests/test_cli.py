@@ -113,6 +113,10 @@ BAD = [
      "error: cases[1].singularity_guard: applies to the PPMP methods only, got True"),
     ("missing section value", (("wrench", "force_sign"), 2),
      "error: wrench.force_sign: must be one of 1, -1, got 2"),
+    ("grid list not a list", (("solver", "dp_start_grids_m"), 0.009),
+     "error: solver.dp_start_grids_m: must be a list of at most 4 numbers, got 0.009"),
+    ("grid cell negative", (("solver", "dp_start_grids_m"), [0.009, -0.01]),
+     "error: solver.dp_start_grids_m[1]: must be positive, got -0.01"),
 ]
 
 

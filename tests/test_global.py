@@ -344,3 +344,80 @@ def test_malloc_thresholds_are_set_once_and_never_over_the_users(env, limit, cal
                        text=True)
     assert p.returncode == 0, p.stderr
     assert json.loads(p.stdout) == [calls, kept]
+
+
+def test_a_further_grid_is_refined_whatever_is_in_hand_and_wins_only_by_more_than_a_tie():
+    """``to_refine``: the main starts as before (at most the budget, stopping at one no better
+    than a verified solution), then the best path of each further grid; ``best_candidate``: a further
+    grid's candidate wins only if lower by more than TIE_ROOM (a tie keeps the main one)."""
+    from prpr_nlp.methods.global_starts import TIE_ROOM
+    from prpr_nlp.methods.global_starts import best_candidate as _best
+    from prpr_nlp.methods.global_starts import to_refine as _to_refine
+    scored = [(250.0, "dp+[9 mm]", None, 1.0), (251.0, "dp+", None, 1.0), (255.0, "ppmp[dp+]", None, 1.0),
+              (252.0, "dp-[9 mm]", None, -1.0), (400.0, "dp+[5 mm]", None, 1.0)]
+    candidates, solved, order = [], [], []
+    for score, label, _, _ in _to_refine(scored, 2, 250.0, candidates, solved):
+        order.append(label)
+        candidates.append((240.0, f"ipopt[{label}]", None, None))  # every solve verified at 240 N
+        solved.append(True)
+    # dp+ solved; ppmp[dp+] (255 N) is no better than 240 N in hand; then the 9 mm grid's best path;
+    # the 5 mm grid's (400 N) is more than 1.2 times the best start's
+    assert order == ["dp+", "dp+[9 mm]"]
+    main = (300.0, "ipopt[dp+]", "main", None)
+    assert _best([main, (300.0 * (1 - TIE_ROOM / 2), "ipopt[dp+[9 mm]]", "grid", None)])[2] == "main"
+    assert _best([main, (299.0, "ipopt[dp+[9 mm]]", "grid", None)])[2] == "grid"
+    assert _best([main, (299.0, "dp-[9 mm]", "grid", None)])[2] == "grid"
+
+
+def test_further_dp_grids_are_starts_and_never_raise_stage_1():
+    """``dp_start_grids_m``: the further grid's best path is refined too (its label in the
+    stats), and stage 1's optimum is no higher than with the one grid."""
+    from prpr_nlp.runner import run_case
+    results = {}
+    for grids in ([], [0.02]):
+        d = _short(41) | {"cases": [{"method": "global", "fixed": ["31"], "initial": "optimise"}]}
+        d["solver"] = {"dp_start_grids_m": grids, "lower_bound": False, "second_stage": "none"}
+        sc = S.from_dict(d)
+        tr = sc.build_trajectory()
+        results[len(grids)] = run_case(sc, sc.cases[0], tr, sc.build_wrench(tr))
+    one, two = results[0], results[1]
+    assert one.status == "ok" and two.status == "ok", (one.status, two.status)
+    assert [g["grid_m"] for g in two.stats["dp_grids"]] == [0.02] and one.stats["dp_grids"] == []
+    assert any(x["start"].endswith("[20 mm]") for x in two.stats["starts"]), two.stats["starts"]
+    assert two.stats["stage1_N"] <= one.stats["stage1_N"] * (1 + 1e-9)
+
+
+@pytest.mark.parametrize("cap, stopped", [(1e10, True), (1e14, False)])
+def test_the_divergence_monitor_stops_a_solve_only_beyond_its_cap(cap, stopped):
+    """min 1e12 x s.t. x >= 1: the bound's multiplier is 1e12. Beyond the cap IPOPT is asked to
+    stop (User_Requested_Stop); below it the solve is IPOPT's own, to the same optimum."""
+    import casadi as ca
+
+    from prpr_nlp.methods.ipopt_monitor import DivergenceMonitor
+    x = ca.SX.sym("x")
+    monitor = DivergenceMonitor(1, 1, 0, cap)
+    opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "iteration_callback": monitor}
+    solver = ca.nlpsol("s", "ipopt", {"x": x, "f": 1e12 * x, "g": x}, opts)
+    monitor.reset()
+    sol = solver(x0=3.0, lbg=1.0, ubg=ca.inf)
+    assert monitor.fired is stopped
+    assert (solver.stats()["return_status"] == "User_Requested_Stop") is stopped
+    if not stopped:
+        assert float(sol["x"]) == pytest.approx(1.0) and monitor.largest == pytest.approx(1e12, rel=1e-3)
+
+
+def test_diverging_multipliers_are_reported_and_never_called_a_success(monkeypatch):
+    """With the cap patched to 1e-3, stage 2 of a 41-pose case is stopped (stage 1 is not
+    watched): its verdict says Multipliers_Diverging and the status says stage 2 failed."""
+    from prpr_nlp.methods import ipopt_monitor
+    from prpr_nlp.runner import run_case
+    monkeypatch.setattr(ipopt_monitor, "MULTIPLIER_CAP", 1e-3)
+    d = _short(41) | {"cases": [{"method": "global"}]}
+    d["solver"] = {"lower_bound": False}
+    sc = S.from_dict(d)
+    tr = sc.build_trajectory()
+    r = run_case(sc, sc.cases[0], tr, sc.build_wrench(tr))
+    assert r.stats["starts"][0]["ipopt"] == "Solve_Succeeded", r.stats["starts"]
+    assert r.stats["stage2"]["ipopt"] == "Multipliers_Diverging", r.stats["stage2"]
+    assert r.status == "stage 2 failed (Multipliers_Diverging): best feasible solution kept", r.status
+    assert not r.ok

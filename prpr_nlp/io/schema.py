@@ -49,6 +49,17 @@ def vector(n, **kw):
     return check
 
 
+def cells(max_items: int, hi: float):
+    """A list of at most ``max_items`` grid cells in metres, each positive and at most ``hi``."""
+    item = number(positive=True, hi=hi)
+
+    def check(path, v):
+        if not isinstance(v, (list, tuple)) or len(v) > max_items:
+            raise ScenarioError(path, f"must be a list of at most {max_items} numbers", v)
+        return [item(f"{path}[{i}]", x) for i, x in enumerate(v)]
+    return check
+
+
 def choice(*choices):
     def check(path, v):
         if v not in choices or isinstance(v, bool) and not any(v is c for c in choices):  # True == 1
@@ -149,6 +160,11 @@ SOLVER_KEYS = {
     # whole-trajectory NLP (whole_trajectory.py)
     "formulation": (choice("condensed", "lifted"), "lifted"),
     "dp_grid_m": (number(positive=True, hi=0.1), 0.014),  # cell of the dynamic-programming initialiser
+    # global: further DP grids; the best path of each is refined by one more stage-1 IPOPT solve.
+    # [0.009] on the seed (docs/whole_trajectory_evidence.md, section 8): 11 held 293.7 -> 271.1 N,
+    # 31 held 252.4 -> 239.1 N, none 240.5 -> 237.9 N (but 435 J), 21 held 254.6 -> 251.4 N; but
+    # with 11 and 31 held its stage 2 stalled for minutes. Default [] (one grid) until it is bounded
+    "dp_start_grids_m": (cells(4, 0.1), []),
     "second_stage": (choice("energy", "tau2", "none"), "energy"),
     "force_slack": (number(nonneg=True, hi=1.0), 0.005),  # second stage keeps max force <= (1 + slack) t*
     "ipopt_max_iter": (number(integer=True, lo=1, hi=100_000), 500),

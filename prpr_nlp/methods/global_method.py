@@ -39,14 +39,10 @@ from ..evaluation.metrics import (
     segment_peaks,
     singularity_crossings,
 )
-from .global_starts import global_starts
+from .global_starts import best_candidate, global_starts, to_refine
 from .lower_bound import lower_bound
 from .settings import GlobalSettings
 from .whole_trajectory import WholeTrajectoryNLP, verdict
-
-#: Starts refined by IPOPT: the best, and the next ones whose own max force is within this factor of it.
-REFINE_WITHIN = 1.2
-
 
 #: Time spent in :func:`_check` (through the model), reset per case: the stats' ``checks_s``.
 _CHECK_TIME = [0.0]
@@ -285,23 +281,21 @@ def run_global(scenario, case, model, tr, F) -> Solution:
     # limit, IPOPT takes them in a few iterations; a tied grid path once cost 140 s)
     scored.sort(key=lambda r: r[:2])
     scored = [(sc_, label, rho1, sg) for sc_, _, label, rho1, sg in scored]
-    tried, any_success = [], False
+    tried = []
     stats["stage1_solve_s"] = 0.0
     best_score = scored[0][0] if scored else np.inf
-    for score, label, rho1, sg in scored[: s.global_refine]:
-        if score > REFINE_WITHIN * best_score:
-            break  # far worse than the best start: its IPOPT solve rarely pays (often 30 s for nothing)
-        if any_success and candidates and score >= min(c[0] for c in candidates) - 1e-9:
-            break  # no better than a verified solution already in hand (a solve from it cost 140 s once)
+    solved = []  # IPOPT's verdicts so far, read by to_refine between solves
+    for score, label, rho1, sg in to_refine(scored, s.global_refine, best_score, candidates, solved):
         r, _, st = nlp.solve(rho1, sg, stage=0, warm=True)
         res = _check(model, tr, F, r, scenario, margin, pts)
-        any_success |= st["success"]
         stats["stage1_solve_s"] += st["solve_s"]
         tried.append({"start": label, "start_N": score, "ipopt": verdict(st),
                       "iterations": st["iterations"], "solve_s": st["solve_s"],
                       "result_N": None if res is None else res[0]})
         if res:
             candidates.append((res[0], f"ipopt[{label}]", r, res[1]))
+        solved.append(st["success"])
+    any_success = any(solved)
     stats.update(build_s=nlp.build_s, starts=tried, n_variables=nlp.n_w, n_constraints=nlp.n_g,
                  segment_points=nlp.n_segment_points)
     if not candidates:
@@ -310,8 +304,12 @@ def run_global(scenario, case, model, tr, F) -> Solution:
         stats["checks_s"] = _CHECK_TIME[0]
         return Solution(rho1=np.zeros((0, 3)), status=f"failed: IPOPT {last}",
                         message="no feasible, singularity-consistent start or IPOPT solution", stats=stats)
-    force, label, rho1, sg = min(candidates, key=lambda c: c[0])
+    force, label, rho1, sg = best_candidate(candidates)
     status = "ok" if any_success else _unsuccessful(tried[-1]["ipopt"] if tried else "not run")
+    kept = next((x for x in tried if f"ipopt[{x['start']}]" == label), None)
+    if any_success and kept is not None and not solved[tried.index(kept)]:
+        # the best verified solution is the last iterate of a solve IPOPT did not finish: say so
+        status = _unsuccessful(kept["ipopt"])
     # ... and never above the best feasible, consistent start: the result is no worse than it
     best_start = min((c[0] for c in candidates if not c[1].startswith("ipopt[")), default=np.inf)
     if s.segment_points:

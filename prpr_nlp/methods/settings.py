@@ -52,7 +52,8 @@ class GlobalSettings:
     points and the lower bound (docs/formulation.md, docs/whole_trajectory_evidence.md)."""
 
     formulation: str  # "lifted" (tau2 variables, J2^T tau2 = F) or "condensed" (tau2 = J2^-T F)
-    dp_grid_m: float  # cell of the dynamic-programming initialiser
+    dp_grid_m: float  # cell of the dynamic-programming initialiser (and of the lower bound's grid)
+    dp_start_grids_m: tuple  # further DP grids, the best path of each refined by one IPOPT solve
     second_stage: str  # "energy", "tau2" or "none"
     force_slack: float  # stage 2 keeps the max force within (1 + slack) of stage 1's
     ipopt_max_iter: int  # IPOPT budget of a stage-1 solve
@@ -71,4 +72,5 @@ class GlobalSettings:
 
     @classmethod
     def of(cls, scenario) -> "GlobalSettings":
-        return cls(**{f: scenario.solver[f] for f in cls.__dataclass_fields__})
+        return cls(**{f: tuple(v) if isinstance(v := scenario.solver[f], list) else v
+                      for f in cls.__dataclass_fields__})

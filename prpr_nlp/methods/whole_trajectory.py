@@ -43,6 +43,7 @@ from .. import interrupt
 from ..model import Model
 from ..model.combinations import free_indices, held_indices
 from ..model.trajectory import along_segments
+from .ipopt_monitor import DivergenceMonitor
 from .threads import prepare_ipopt
 
 
@@ -103,7 +104,10 @@ def verdict(stats: dict) -> str:
     """IPOPT's return status of a :meth:`WholeTrajectoryNLP.solve`, or ``Restoration_Stalled``
     when it hit :data:`RESTORATION_ITER_CAP` (IPOPT reports that as
     ``Maximum_Iterations_Exceeded``): a budget of this package's, as the iteration budget is;
-    an infeasible problem that IPOPT proves within the cap still says so."""
+    an infeasible problem that IPOPT proves within the cap still says so. ``Multipliers_Diverging``
+    when :class:`~prpr_nlp.methods.ipopt_monitor.DivergenceMonitor` stopped the solve."""
+    if stats.get("multipliers_diverging"):  # stopped by the DivergenceMonitor (IPOPT: User_Requested_Stop)
+        return "Multipliers_Diverging"
     return "Restoration_Stalled" if stats.get("restoration_stalled") else stats["return_status"]
 
 
@@ -242,6 +246,7 @@ class WholeTrajectoryNLP:
         f = (1 - stage) * t + stage * stage2
         self.nlp = {"x": w, "p": ca.vertcat(sign, stage, t_cap), "f": f, "g": g}
         self._solvers = {}
+        self._monitor = None  # the DivergenceMonitor of every solver of this NLP (created with the first)
         self._n = (nf, nh, N)
         self.n_w, self.n_g = int(w.shape[0]), int(g.shape[0])
         #: (name, rows) of each constraint group, in the order of ``g``: what the problem holds, for a reader
@@ -260,6 +265,9 @@ class WholeTrajectoryNLP:
             if max_iter is not None:
                 opts["ipopt.max_iter"] = max_iter
             prepare_ipopt()
+            if self._monitor is None:
+                self._monitor = DivergenceMonitor(self.n_w, self.n_g, 3)
+            opts["iteration_callback"] = self._monitor
             if self._solvers:
                 # the derivatives depend on the problem, not on IPOPT's options: generating them
                 # again took 1.0 to 1.4 s of the 1.6 to 2.0 s of an nlpsol (seed, 801 poses)
@@ -313,6 +321,7 @@ class WholeTrajectoryNLP:
             # t midway to the cap: the start is strictly inside t <= t_cap and inside
             # -t <= tau <= t at the poses where stage 1's maximum is attained
             x0[nf * N + nh] = 0.5 * (x0[nf * N + nh] + t_cap)
+        self._monitor.reset(active=stage == 1)  # stage 2 only: see prpr_nlp.methods.ipopt_monitor
         sol = solver(x0=x0, p=[sign, stage, t_cap], lbx=self.lbw, ubx=self.ubw,
                      lbg=self.lbg, ubg=self.ubg)
         wall = time.perf_counter() - t0
@@ -320,7 +329,8 @@ class WholeTrajectoryNLP:
         st = solver.stats()
         w = np.asarray(sol["x"]).ravel()
         stats = {"success": bool(st.get("success", False)), "return_status": st.get("return_status", ""),
-                 "iterations": int(st.get("iter_count", 0)), "solve_s": wall}
+                 "iterations": int(st.get("iter_count", 0)), "solve_s": wall,
+                 "multipliers_diverging": self._monitor.fired}
         # IPOPT reports the restoration cap as Maximum_Iterations_Exceeded: tell it from the budget
         budget = max_iter if max_iter is not None else self.ipopt_options.get("ipopt.max_iter", 3000)
         stats["restoration_stalled"] = (stats["return_status"] == "Maximum_Iterations_Exceeded"
