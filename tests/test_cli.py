@@ -117,6 +117,14 @@ BAD = [
      "error: solver.dp_start_grids_m: must be a list of at most 4 numbers, got 0.009"),
     ("grid cell negative", (("solver", "dp_start_grids_m"), [0.009, -0.01]),
      "error: solver.dp_start_grids_m[1]: must be positive, got -0.01"),
+    ("grid too fine", (("solver", "dp_start_grids_m"), [1e-9]),
+     "error: solver.dp_start_grids_m[0]: gives more than 41 grid points over the stroke [0.01, 0.29] m "
+     "(a cell of at least 0.007 m), got 1e-09"),
+    ("grid twice", (("solver", "dp_start_grids_m"), [0.014]),
+     "error: solver.dp_start_grids_m[0]: gives the same 21-point grid as solver.dp_grid_m, got 0.014"),
+    ("main grid too fine", (("solver", "dp_grid_m"), 0.001),
+     "error: solver.dp_grid_m: gives more than 41 grid points over the stroke [0.01, 0.29] m "
+     "(a cell of at least 0.007 m), got 0.001"),
 ]
 
 

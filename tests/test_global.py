@@ -367,6 +367,11 @@ def test_a_further_grid_is_refined_whatever_is_in_hand_and_wins_only_by_more_tha
     assert _best([main, (300.0 * (1 - TIE_ROOM / 2), "ipopt[dp+[9 mm]]", "grid", None)])[2] == "main"
     assert _best([main, (299.0, "ipopt[dp+[9 mm]]", "grid", None)])[2] == "grid"
     assert _best([main, (299.0, "dp-[9 mm]", "grid", None)])[2] == "grid"
+    assert _best([main, (300.0 * (1 - TIE_ROOM / 2), "dp-[9 mm]", "grid", None)])[2] == "main"  # a raw path too
+    # a further grid's start far better than the main ones leaves the main ones judged among themselves
+    scored = [(200.0, "dp+[9 mm]", None, 1.0), (245.0, "dp+", None, 1.0)]
+    candidates, solved = [(200.0, "dp+[9 mm]", None, None)], []
+    assert [r[1] for r in _to_refine(scored, 2, 200.0, candidates, solved)] == ["dp+", "dp+[9 mm]"]
 
 
 def test_further_dp_grids_are_starts_and_never_raise_stage_1():

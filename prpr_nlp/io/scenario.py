@@ -162,6 +162,27 @@ def _fixed(path, v) -> list[tuple[str, ...]]:
     return [tuple(sorted(out))]
 
 
+#: Grid points over the stroke that a DP grid may have (per base length; the DP's states are
+#: their cube): 41 is the finest grid measured (7 mm on the seed's 0.28 m stroke). A finer one
+#: is refused before it runs, not left to run out of memory.
+DP_MAX_POINTS = 41
+
+
+def _dp_grid_sizes(solver: dict, stroke) -> None:
+    lo, hi = stroke
+    cells = [("solver.dp_grid_m", solver["dp_grid_m"])]
+    cells += [(f"solver.dp_start_grids_m[{i}]", c) for i, c in enumerate(solver["dp_start_grids_m"])]
+    seen = {}
+    for path, cell in cells:
+        points = round((hi - lo) / cell) + 1
+        if points in seen:  # the same grid twice: a DP and an IPOPT solve for nothing
+            raise ScenarioError(path, f"gives the same {points}-point grid as {seen[points]}", cell)
+        seen[points] = path
+        if points > DP_MAX_POINTS:
+            raise ScenarioError(path, f"gives more than {DP_MAX_POINTS} grid points over the stroke [{lo}, {hi}] m "
+                                f"(a cell of at least {(hi - lo) / (DP_MAX_POINTS - 1):.4g} m)", cell)
+
+
 def _cases(raw, manip: dict, solver: dict) -> list[CaseSpec]:
     if not isinstance(raw, list) or not raw:
         raise ScenarioError("cases", "must be a non-empty list of cases", raw)
@@ -279,6 +300,7 @@ def from_dict(raw, base_dir=".") -> Scenario:
     trajectory = kinded("trajectory", raw.get("trajectory"), TRAJECTORY_KEYS, COMMON_TRAJECTORY_KEYS)
     wrench = kinded("wrench", raw.get("wrench"), WRENCH_KEYS)
     solver = section("solver", raw.get("solver"), SOLVER_KEYS)
+    _dp_grid_sizes(solver, manip["stroke_m"])
     cases = _cases(raw.get("cases"), manip, solver)
     sc = Scenario(
         name=name,

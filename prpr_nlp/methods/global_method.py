@@ -305,17 +305,18 @@ def run_global(scenario, case, model, tr, F) -> Solution:
         return Solution(rho1=np.zeros((0, 3)), status=f"failed: IPOPT {last}",
                         message="no feasible, singularity-consistent start or IPOPT solution", stats=stats)
     force, label, rho1, sg = best_candidate(candidates)
-    status = "ok" if any_success else _unsuccessful(tried[-1]["ipopt"] if tried else "not run")
-    kept = next((x for x in tried if f"ipopt[{x['start']}]" == label), None)
-    if any_success and kept is not None and not solved[tried.index(kept)]:
-        # the best verified solution is the last iterate of a solve IPOPT did not finish: say so
-        status = _unsuccessful(kept["ipopt"])
     # ... and never above the best feasible, consistent start: the result is no worse than it
     best_start = min((c[0] for c in candidates if not c[1].startswith("ipopt[")), default=np.inf)
     if s.segment_points:
         seg = _segments(scenario, case, model, tr, F, segment_starts, (force, label, rho1, sg), candidates, stats)
         if seg is not None:
             nlp, force, label, rho1, sg, best_start = seg
+    kept = next((i for i, x in enumerate(tried) if f"ipopt[{x['start']}]" == label), None)
+    if kept is not None and not solved[kept]:
+        # the kept solution is the last iterate of a solve IPOPT did not finish: say so, even if another converged
+        status = _unsuccessful(tried[kept]["ipopt"])
+    else:
+        status = "ok" if any_success else _unsuccessful(tried[-1]["ipopt"] if tried else "not run")
     peak1 = None
     if nlp.n_segment_points:  # stage 1's force along the whole path, the reference of stage 2's below
         t1 = time.perf_counter()
@@ -355,6 +356,7 @@ def run_global(scenario, case, model, tr, F) -> Solution:
         st2["return_status"] = verdict(st2)
         stats["stage2"] = {"objective": s.second_stage, "ipopt": st2["return_status"],
                            "iterations": st2["iterations"], "solve_s": st2["solve_s"],
+                           "largest_multiplier": st2["largest_multiplier"],
                            "N": None if res2 is None else res2[0], "energy_J": e2, "kept": keep,
                            "step_toward_stage2": lam}
         if keep:

@@ -40,6 +40,11 @@ def is_extra_grid(label: str) -> bool:
     return label.startswith("dp") and label.endswith(" mm]")
 
 
+def origin(label: str) -> str:
+    """The start a candidate came from: ``dp+[9 mm]`` for ``ipopt[dp+[9 mm]]`` and for itself."""
+    return label[len("ipopt["):-1] if label.startswith("ipopt[") else label
+
+
 def global_starts(scenario, case, model, tr, F, stats):
     """Candidate starts: ``[(label, rho1 (N, 3), sign of det(J2) to keep)]``. Fills ``stats``
     with ``dp_s``, ``dp_N``, ``initialiser_s`` and, for :func:`~prpr_nlp.methods.global_method.run_global`,
@@ -105,13 +110,16 @@ def to_refine(scored, budget: int, best_score: float, candidates, solved):
     generator: ``candidates`` and ``solved`` grow as they are solved). The starts of
     ``dp_grid_m`` and the PPMP passes as before: at most ``budget``, stopping at the first
     far worse than the best start or no better than a verified solution in hand. Then the
-    best path of each further grid (``dp_start_grids_m``), whatever is in hand: it is there
-    to reach another basin, and a solution in hand says nothing about that basin."""
+    best path of each further grid (``dp_start_grids_m``), whatever is in hand, unless its own
+    force is more than ``REFINE_WITHIN`` times the best start's: it is there to reach another
+    basin, and a solution in hand says nothing about that basin."""
     main = [r for r in scored if not is_extra_grid(r[1])]
+    main_best = main[0][0] if main else best_score  # the main starts are judged among themselves, as before
     for score, label, rho1, sg in main[:budget]:
-        if score > REFINE_WITHIN * best_score:
+        if score > REFINE_WITHIN * main_best:
             break  # far worse than the best start: its IPOPT solve rarely pays (often 30 s for nothing)
-        if any(solved) and candidates and score >= min(c[0] for c in candidates) - 1e-9:
+        own = [c[0] for c in candidates if not is_extra_grid(origin(c[1]))]
+        if any(solved) and own and score >= min(own) - 1e-9:
             break  # no better than a verified solution already in hand (a solve from it cost 140 s once)
         yield score, label, rho1, sg
     grids = {}
@@ -129,8 +137,8 @@ def best_candidate(candidates):
     optimum reached along another path (seed, all three held: 387.31 N from either grid), and
     keeping the main grid's then leaves the result, stage 2 included, as with the one grid."""
     best = min(candidates, key=lambda c: c[0])
-    own = [c for c in candidates if not is_extra_grid(c[1].removeprefix("ipopt[").removesuffix("]"))]
-    if own and is_extra_grid(best[1].removeprefix("ipopt[").removesuffix("]")):
+    own = [c for c in candidates if not is_extra_grid(origin(c[1]))]
+    if own and is_extra_grid(origin(best[1])):
         first = min(own, key=lambda c: c[0])
         if first[0] <= best[0] * (1 + TIE_ROOM):
             return first

@@ -266,7 +266,7 @@ class WholeTrajectoryNLP:
                 opts["ipopt.max_iter"] = max_iter
             prepare_ipopt()
             if self._monitor is None:
-                self._monitor = DivergenceMonitor(self.n_w, self.n_g, 3)
+                self._monitor = DivergenceMonitor(self.n_w, self.n_g, int(self.nlp["p"].numel()))
             opts["iteration_callback"] = self._monitor
             if self._solvers:
                 # the derivatives depend on the problem, not on IPOPT's options: generating them
@@ -330,7 +330,8 @@ class WholeTrajectoryNLP:
         w = np.asarray(sol["x"]).ravel()
         stats = {"success": bool(st.get("success", False)), "return_status": st.get("return_status", ""),
                  "iterations": int(st.get("iter_count", 0)), "solve_s": wall,
-                 "multipliers_diverging": self._monitor.fired}
+                 "multipliers_diverging": self._monitor.fired,
+                 "largest_multiplier": self._monitor.largest if stage == 1 else None}
         # IPOPT reports the restoration cap as Maximum_Iterations_Exceeded: tell it from the budget
         budget = max_iter if max_iter is not None else self.ipopt_options.get("ipopt.max_iter", 3000)
         stats["restoration_stalled"] = (stats["return_status"] == "Maximum_Iterations_Exceeded"
