@@ -23,8 +23,8 @@ from __future__ import annotations
 
 import casadi as ca
 
-#: Largest multiplier a solve may reach (N per unit of the constraint, or J per unit in
-#: stage 2). Seven orders of magnitude above the healthy solves of the seed (at most about
+#: Largest multiplier a watched solve may reach (stage 2: J of energy per unit of the
+#: constraint). Seven orders of magnitude above the healthy solves of the seed (at most about
 #: 1e5); the diverging one crossed it 20 iterations before its first slow iteration.
 MULTIPLIER_CAP = 1e12
 
