@@ -163,8 +163,8 @@ SOLVER_KEYS = {
     # global: further DP grids; the best path of each is refined by one more stage-1 IPOPT solve.
     # [0.009] on the seed (docs/whole_trajectory_evidence.md, section 8): 11 held 293.7 -> 271.1 N,
     # 31 held 252.4 -> 239.1 N, none 240.5 -> 237.9 N (but 435 J), 21 held 254.6 -> 251.4 N; but
-    # with 11 and 31 held its stage 2 diverges (stopped by ipopt_monitor: "stage 2 failed"), so the
-    # default stays [] (one grid, every result as before)
+    # the force between poses rises (none 264 -> 292 N, 11 held 294 -> 423 N) and with 11 and 31 held
+    # stage 2 diverges (stopped by ipopt_monitor: "stage 2 failed"); default [] (one grid, as before)
     "dp_start_grids_m": (cells(4, 0.1), []),
     "second_stage": (choice("energy", "tau2", "none"), "energy"),
     "force_slack": (number(nonneg=True, hi=1.0), 0.005),  # second stage keeps max force <= (1 + slack) t*

@@ -5,7 +5,8 @@ A solve that loses its constraint qualification does not fail at once. Seen (see
 section 8): the largest multiplier grew from about 1e5 to 1e14 in 25 iterations, IPOPT
 then relaxed a bound at every iteration ("Slack too small"), MUMPS needed more memory and
 factorised again, and single iterations took minutes: the iteration budget did not bound
-the solve's time. On every healthy solve of the seed the multipliers stay below about 1e5.
+the solve's time. In the seed's healthy stage-2 solves they stay at most 5.7e5 (3.7e6 with the
+9 mm grid).
 
 :class:`DivergenceMonitor` is IPOPT's iteration callback (CasADi's ``iteration_callback``):
 after every iteration it reads the largest ``|lam_x|`` and ``|lam_g|`` and asks IPOPT to stop
@@ -24,8 +25,8 @@ from __future__ import annotations
 import casadi as ca
 
 #: Largest multiplier a watched solve may reach (stage 2: J of energy per unit of the
-#: constraint). Seven orders of magnitude above the healthy solves of the seed (at most about
-#: 1e5); the diverging one crossed it 20 iterations before its first slow iteration.
+#: constraint). Over five orders of magnitude above the healthy solves of the seed (at most
+#: 3.7e6); the diverging one crossed it 20 iterations before its first slow iteration.
 MULTIPLIER_CAP = 1e12
 
 
