@@ -118,13 +118,13 @@ BAD = [
     ("grid cell negative", (("solver", "dp_start_grids_m"), [0.009, -0.01]),
      "error: solver.dp_start_grids_m[1]: must be positive, got -0.01"),
     ("grid too fine", (("solver", "dp_start_grids_m"), [1e-9]),
-     "error: solver.dp_start_grids_m[0]: gives more than 41 grid points over the stroke [0.01, 0.29] m "
-     "(a cell of at least 0.007 m), got 1e-09"),
+     "error: solver.dp_start_grids_m[0]: a DP grid of 280000001 points over the stroke [0.01, 0.29] m needs about "
+     "2.62e+20 GiB for 801 poses (at most 4 GiB), got 1e-09"),
     ("grid twice", (("solver", "dp_start_grids_m"), [0.014]),
      "error: solver.dp_start_grids_m[0]: gives the same 21-point grid as solver.dp_grid_m, got 0.014"),
-    ("main grid too fine", (("solver", "dp_grid_m"), 0.001),
-     "error: solver.dp_grid_m: gives more than 41 grid points over the stroke [0.01, 0.29] m "
-     "(a cell of at least 0.007 m), got 0.001"),
+    ("main grid too fine", (("solver", "dp_grid_m"), 0.003),
+     "error: solver.dp_grid_m: a DP grid of 94 points over the stroke [0.01, 0.29] m needs about "
+     "9.91 GiB for 801 poses (at most 4 GiB), got 0.003"),
 ]
 
 

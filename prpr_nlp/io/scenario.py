@@ -162,13 +162,16 @@ def _fixed(path, v) -> list[tuple[str, ...]]:
     return [tuple(sorted(out))]
 
 
-#: Grid points over the stroke that a DP grid may have (per base length; the DP's states are
-#: their cube): 41 is the finest grid measured (7 mm on the seed's 0.28 m stroke). A finer one
-#: is refused before it runs, not left to run out of memory.
-DP_MAX_POINTS = 41
+#: Memory a DP grid may take, about 16 bytes per pose and grid state (two float64 tables, one per
+#: sign of det(J2); the states are the cube of the grid points over the stroke). Measured on the
+#: seed (801 poses): 0.17 GB at 21 points, 0.93 GB at 41, 1.7 GB at 51. A grid above it is refused
+#: before it runs, not left to run out of memory (two workers may each hold one).
+DP_MAX_BYTES = 4 * 2**30
 
 
-def _dp_grid_sizes(solver: dict, stroke) -> None:
+def _dp_grid_sizes(solver: dict, stroke, n_poses: int | None = None) -> None:
+    """The same grid twice, and (with ``n_poses``, for a scenario with a global case) a grid
+    whose DP would need more than :data:`DP_MAX_BYTES`."""
     lo, hi = stroke
     cells = [("solver.dp_grid_m", solver["dp_grid_m"])]
     cells += [(f"solver.dp_start_grids_m[{i}]", c) for i, c in enumerate(solver["dp_start_grids_m"])]
@@ -178,9 +181,11 @@ def _dp_grid_sizes(solver: dict, stroke) -> None:
         if points in seen:  # the same grid twice: a DP and an IPOPT solve for nothing
             raise ScenarioError(path, f"gives the same {points}-point grid as {seen[points]}", cell)
         seen[points] = path
-        if points > DP_MAX_POINTS:
-            raise ScenarioError(path, f"gives more than {DP_MAX_POINTS} grid points over the stroke [{lo}, {hi}] m "
-                                f"(a cell of at least {(hi - lo) / (DP_MAX_POINTS - 1):.4g} m)", cell)
+        need = 16.0 * (n_poses or 0) * points ** 3
+        if need > DP_MAX_BYTES:
+            raise ScenarioError(path, f"a DP grid of {points} points over the stroke [{lo}, {hi}] m needs about "
+                                f"{need / 2**30:.3g} GiB for {n_poses} poses (at most {DP_MAX_BYTES / 2**30:g} GiB)",
+                                cell)
 
 
 def _cases(raw, manip: dict, solver: dict) -> list[CaseSpec]:
@@ -322,6 +327,8 @@ def from_dict(raw, base_dir=".") -> Scenario:
         j = next(j for j, c in enumerate(raw["cases"]) if isinstance(c, dict) and c.get("method") == "global")
         raise ScenarioError(f"cases[{j}].method", f"global needs at least 3 poses, the trajectory has {tr.n_poses}",
                             "global")
+    if any(c.method == "global" for c in cases):
+        _dp_grid_sizes(solver, manip["stroke_m"], tr.n_poses)
     _check_reachable(sc, tr)
     return sc
 
