@@ -45,6 +45,11 @@ def origin(label: str) -> str:
     return label[len("ipopt["):-1] if label.startswith("ipopt[") else label
 
 
+def _values_by_sign(paths) -> dict:
+    """``{"+": value, "-": value}`` of the DP's ``{sign: (rho1, value)}``, for the stats."""
+    return {("+" if sg > 0 else "-"): v for sg, (_, v) in paths.items()}
+
+
 def global_starts(scenario, case, model, tr, F, stats):
     """Candidate starts: ``[(label, rho1 (N, 3), sign of det(J2) to keep)]``. Fills ``stats``
     with ``dp_s``, ``dp_N``, ``initialiser_s`` and, for :func:`~prpr_nlp.methods.global_method.run_global`,
@@ -66,7 +71,7 @@ def global_starts(scenario, case, model, tr, F, stats):
             (f"dp-segments{'+' if sg > 0 else '-'}",
              within_speed_limit(rho1, tr.dt, scenario.manipulator.max_speed_m_s, case.fixed), sg)
             for sg, (rho1, _) in sorted(seg.items(), key=lambda kv: kv[1][1])]
-    stats["dp_N"] = {("+" if sg > 0 else "-"): v for sg, (_, v) in dp.items()}
+    stats["dp_N"] = _values_by_sign(dp)
     paths = [("", dp)]
     # Other grids find other basins: the min-max NLP has many local optima, and which one a
     # grid's path lands in is not monotone in the cell (seed, 31 held: 252.4 N from 14 mm,
@@ -77,8 +82,7 @@ def global_starts(scenario, case, model, tr, F, stats):
         extra = dp_paths(model, tr, F, case.fixed, scenario.manipulator.stroke_m,
                          scenario.manipulator.max_speed_m_s, cell, margin, threads, s.max_leg_swing_deg)
         paths.append((f"[{grid_label(cell)}]", extra))
-        stats["dp_grids"].append({"grid_m": cell, "N": {("+" if sg > 0 else "-"): v for sg, (_, v) in extra.items()},
-                                  "s": time.perf_counter() - t1})
+        stats["dp_grids"].append({"grid_m": cell, "N": _values_by_sign(extra), "s": time.perf_counter() - t1})
     stats["dp_s"] = time.perf_counter() - t0
     for suffix, grid_paths in paths:
         for sg, (rho1, _) in sorted(grid_paths.items(), key=lambda kv: kv[1][1]):
