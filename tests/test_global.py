@@ -290,8 +290,31 @@ def test_lower_bound_is_given_and_never_above_the_result(fixed):
     signs = st["lower_bound"]["signs"]
     assert min(e["N"] for e in signs.values()) == bound
     for e in signs.values():
-        assert {"grid_N", "N", "iterations", "solves", "rounds", "poses_refined", "ipopt"} <= set(e)
+        assert {"grid_N", "N", "iterations", "solves", "rounds", "poses_refined", "ipopt", "solve_s"} <= set(e)
         assert e["rounds"] >= 1 and e["solves"] >= 1 and e["poses_refined"] >= 1
+        assert e["grid_N"] is None or e["N"] <= e["grid_N"] * (1 + 1e-12)  # the grid point is a value too
+    assert st["lower_bound"]["bound_grid_m"] == 0.002
+
+
+def test_lower_bound_is_never_above_a_verified_trajectory(monkeypatch):
+    """With a grid point far too high and no refinement converging, the figure still comes from the
+    trajectories the method verified: the result and the other candidates of each sign."""
+    from prpr_nlp import api
+    from prpr_nlp.methods import lower_bound as lb
+    monkeypatch.setattr(lb, "BOUND_MAX_ITER", 1)
+    real = lb.best_point
+
+    def too_high(*a, **k):  # every grid point's cost made 10 times larger
+        return {sg: (10 * v, h, 10 * pp, x) for sg, (v, h, pp, x) in real(*a, **k).items()}
+    monkeypatch.setattr(lb, "best_point", too_high)
+    d = _short(41)
+    d["solver"].update(lower_bound=True, second_stage="none")
+    sc = S.from_dict(d | {"cases": [{"method": "global", "fixed": ["31"]}]})
+    res = api.solve(sc, "global", ["31"])
+    assert res.ok, res.status
+    assert res.stats["lower_bound_N"] <= res.max_force_N * (1 + 1e-9)
+    for e in res.stats["lower_bound"]["signs"].values():
+        assert e["grid_N"] is None or e["N"] < e["grid_N"]
 
 
 def test_lower_bound_keeps_the_results_own_value_when_every_refinement_fails(monkeypatch):
@@ -426,3 +449,26 @@ def test_diverging_multipliers_are_reported_and_never_called_a_success(monkeypat
     assert r.stats["stage2"]["ipopt"] == "Multipliers_Diverging", r.stats["stage2"]
     assert r.status == "stage 2 failed (Multipliers_Diverging): best feasible solution kept", r.status
     assert not r.ok
+
+
+@pytest.mark.slow
+def test_seed_lower_bound_is_below_a_known_point_of_its_relaxation():
+    """Seed, 11 and 31 held: the bound was 387.31 N (gap 0) while the relaxation has a point far
+    lower (its held lengths found on a 2 mm grid). The bound must not be above that point's value,
+    computed here from the model on a 5 mm grid of the free length."""
+    from prpr_nlp import api
+    from prpr_nlp.methods import relaxation as rx
+    from prpr_nlp.methods.global_method import canonical_wrench
+    sc = api.load_scenario(api.configs_dir() / "spiral.yaml", solver={"second_stage": "none"})
+    tr = sc.build_trajectory()
+    F = canonical_wrench(sc.build_wrench(tr))
+    model = Model(sc.manipulator.geometry)
+    g = rx.grid(sc.manipulator.stroke_m, 0.005)
+    h = [np.array([0.286]), g, np.array([0.022])]
+    tab = rx.LegTables(model, tr, F, np.union1d(g, [0.022, 0.286]), sc.manipulator.stroke_m)
+    point = rx.pose_minima(tab, np.arange(tr.n_poses), 0.002, h, 1.0)[0].max()
+    assert point < 370  # the point itself: far below the 387.31 N once reported
+    res = api.solve(sc, "global", ["11", "31"])
+    assert res.ok, res.status
+    assert res.stats["lower_bound_N"] <= point
+    assert res.stats["gap"] > 0.04

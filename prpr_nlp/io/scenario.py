@@ -169,6 +169,22 @@ def _fixed(path, v) -> list[tuple[str, ...]]:
 DP_MAX_BYTES = 4 * 2**30
 
 
+#: Fine points a held length may have in one window of the lower bound (one DP cell either side):
+#: with three held, a pose's window is their cube (4.1 million float64 points at 160, several arrays
+#: of them at once).
+BOUND_WINDOW_MAX = 160
+
+
+def _bound_grid(solver: dict) -> None:
+    """A lower-bound grid so fine against the DP's that one pose's window would not fit in memory."""
+    coarse, fine = solver["dp_grid_m"], solver["bound_grid_m"]
+    points = 2 * int(coarse / fine + 1e-9) + 2
+    if solver["lower_bound"] and points > BOUND_WINDOW_MAX:
+        raise ScenarioError("solver.bound_grid_m", f"a window of one DP cell ({coarse:g} m) either side would hold "
+                            f"{points} points a held length (at most {BOUND_WINDOW_MAX}: a cell of at least "
+                            f"{2 * coarse / (BOUND_WINDOW_MAX - 2):.3g} m)", fine)
+
+
 def _dp_grid_sizes(solver: dict, stroke, n_poses: int | None = None) -> None:
     """The same grid twice, and (with ``n_poses``, for a scenario with a global case) a grid
     whose DP would need more than :data:`DP_MAX_BYTES`."""
@@ -329,6 +345,7 @@ def from_dict(raw, base_dir=".") -> Scenario:
                             "global")
     if any(c.method == "global" for c in cases):
         _dp_grid_sizes(solver, manip["stroke_m"], tr.n_poses)
+        _bound_grid(solver)
     _check_reachable(sc, tr)
     return sc
 

@@ -193,6 +193,10 @@ SOLVER_KEYS = {
     "segment_tol": (number(nonneg=True, hi=1.0), 0.002),
     # global: the problem without coupling between poses, its value in stats (lower_bound_N, gap)
     "lower_bound": (boolean, True),
+    # its fine grid of the held base lengths, around the DP grid's best points: the relaxation's
+    # value moves steeply with them (seed, 11 and 31 held: 395.65 N on the 14 mm grid, 373.48 N
+    # on 2 mm; the reported bound was 387.31 N, above a point of the relaxation)
+    "bound_grid_m": (number(positive=True, hi=0.1), 0.002),
     # keep the sign of det(J2) in every PPMP step, |det(J2)| >= guard_margin
     "singularity_guard": (boolean, False),
     "guard_margin": (number(positive=True, hi=1.0), 0.002),

@@ -61,29 +61,46 @@ def leg_columns(model: Model, tr, F, g: np.ndarray):
 
 def grid_costs(cols, a, rho2, F, stroke):
     """The largest |tau| and det(J2) of one pose at every grid point ``(x1, x2, x3)``
-    (n_g^3 each), from the legs' columns ``c_i`` of ``J2^T`` (:func:`leg_columns`).
+    (n_g^3 each), from the legs' columns ``c_i`` of ``J2^T`` (:func:`leg_columns`)."""
+    lo, hi = stroke
+    ok = (rho2 >= lo) & (rho2 <= hi)  # (n_g, 3)
+    sc = np.maximum(1.0, np.abs(a))  # (n_g, 3): max(|tau1_i|, |tau2_i|) / |tau2_i|
+    return axis_costs([cols[:, :, i] for i in range(3)], [sc[:, i] for i in range(3)],
+                      [ok[:, i] for i in range(3)], F)
+
+
+def axis_costs(c, sc, ok, F):
+    """The largest |tau| and det(J2) of one pose on the grid ``x1 x x2 x x3`` whose axis i
+    gives leg i ``n_i`` values: ``c[i]`` (n_i, 3) the columns of ``J2^T``, ``sc[i]`` (n_i,)
+    ``max(1, |a_i|)`` and ``ok[i]`` (n_i,) whether ``rho_i2`` is within the stroke.
 
     ``det(J2^T) = c1 . (c2 x c3)`` and ``J2^T tau2 = F`` by Cramer's rule,
     ``tau2_1 = F . (c2 x c3) / det`` and cyclically: each numerator depends on two
-    axes of the grid only, so the whole grid costs a few n_g^3 array operations
-    instead of n_g^3 model evaluations. ``|tau1_i| = |a_i| |tau2_i|`` (Eq. 4). A grid
+    axes of the grid only, so the whole grid costs a few n^3 array operations
+    instead of n^3 model evaluations. ``|tau1_i| = |a_i| |tau2_i|`` (Eq. 4). A grid
     point where a distal length leaves the stroke costs +inf, as in :func:`cost_function`.
     """
-    c1, c2, c3 = cols[:, :, 0], cols[:, :, 1], cols[:, :, 2]  # (n_g, 3) each
-    x23 = np.cross(c2[:, None, :], c3[None, :, :])  # [x2, x3]
-    x31 = np.cross(c3[:, None, :], c1[None, :, :])  # [x3, x1]
-    x12 = np.cross(c1[:, None, :], c2[None, :, :])  # [x1, x2]
-    det = np.einsum("ad,bcd->abc", c1, x23)
-    sc = np.maximum(1.0, np.abs(a))  # (n_g, 3): max(|tau1_i|, |tau2_i|) / |tau2_i|
-    t1 = sc[:, 0, None, None] * np.abs(x23 @ F)[None, :, :]
-    t2 = sc[None, :, 1, None] * np.abs(x31 @ F).T[:, None, :]
-    t3 = sc[None, None, :, 2] * np.abs(x12 @ F)[:, :, None]
+    c1, c2, c3 = c  # leading axes, if any, are poses: the same for every argument
+    x23 = _outer_cross(c2, c3)  # [x2, x3]
+    x31 = _outer_cross(c3, c1)  # [x3, x1]
+    x12 = _outer_cross(c1, c2)  # [x1, x2]
+    det = np.einsum("...ad,...bcd->...abc", c1, x23)
+    Fd = lambda X: np.abs(np.einsum("...abd,...d->...ab", X, F))  # noqa: E731
+    t1 = sc[0][..., :, None, None] * Fd(x23)[..., None, :, :]
+    t2 = sc[1][..., None, :, None] * np.swapaxes(Fd(x31), -1, -2)[..., :, None, :]
+    t3 = sc[2][..., None, None, :] * Fd(x12)[..., :, :, None]
     with np.errstate(divide="ignore", invalid="ignore"):
-        c = np.maximum(np.maximum(t1, t2), t3) / np.abs(det)
-    lo, hi = stroke
-    ok = (rho2 >= lo) & (rho2 <= hi)  # (n_g, 3)
-    ok3 = ok[:, 0, None, None] & ok[None, :, 1, None] & ok[None, None, :, 2]
-    return np.where(ok3, c, np.inf), det
+        cost = np.maximum(np.maximum(t1, t2), t3) / np.abs(det)
+    ok3 = ok[0][..., :, None, None] & ok[1][..., None, :, None] & ok[2][..., None, None, :]
+    return np.where(ok3, cost, np.inf), det
+
+
+def _outer_cross(a, b):
+    """``a[.., p, :] x b[.., q, :]`` for every ``p, q``: (.., n_a, n_b, 3). Written out, since
+    ``np.cross`` copies its broadcast operands (measured: 2.3 of 8.5 s of the bound's grid)."""
+    a, b = a[..., :, None, :], b[..., None, :, :]
+    return np.stack([a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1], a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
+                     a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]], axis=-1)
 
 
 def leg_directions(model: Model, tr, F, g: np.ndarray) -> np.ndarray:
@@ -156,18 +173,12 @@ def knot_windows(knots: np.ndarray) -> np.ndarray:
 
 
 def dp_paths(model: Model, tr, F, fixed, stroke, max_speed: float, cell: float, margin: float,
-             threads: int = 1, max_leg_swing_deg: float = 90.0, relax: dict | None = None):
+             threads: int = 1, max_leg_swing_deg: float = 90.0):
     """The min-max path on the grid for each sign of det(J2).
 
     Returns ``{sign: (rho1 (N, 3), value)}`` for the signs (+1, -1) that have an
     allowed path: ``rho1`` at every pose (linear in time between the knots) and
     ``value`` its largest force over the knots.
-
-    With a dict ``relax``, also the problem without coupling between poses, on the same
-    grid and from the same costs: each pose's best grid point on its own, the held
-    lengths shared, ``min_h max_k min_x c_k(x, h)`` over every pose ``k``. It is filled with
-    ``{sign: (value, rho1 (N, 3), per_pose (N,))}``: the value and, at the best held
-    lengths, each pose's best grid point (ties to the first) and its cost.
     """
     lo, hi = stroke
     n_g = max(2, int(round((hi - lo) / cell)) + 1)
@@ -191,12 +202,6 @@ def dp_paths(model: Model, tr, F, fixed, stroke, max_speed: float, cell: float, 
     # runs through forces the DP never saw: seen, 243 N at the knots, 285 N between)
     edges = knot_windows(knots)
     cols, a_diag, rho2 = leg_columns(model, tr, F, g)  # every pose's legs, from the model
-    held = [i for i in range(3) if i not in free]
-    order = held + list(free)  # grid axes, held first: (held values, free values) once reshaped
-    n_h = n_g ** len(held)
-    R = {s: np.full(n_h, -np.inf) for s in V}
-    arg = {s: np.zeros((tr.n_poses, n_h), dtype=int) for s in V}
-    best = {s: np.zeros((tr.n_poses, n_h)) for s in V}
     for k in range(N):
         charge = {s: np.full(shape, -np.inf) for s in V}
         for j in range(edges[k], edges[k + 1]):
@@ -204,11 +209,6 @@ def dp_paths(model: Model, tr, F, fixed, stroke, max_speed: float, cell: float, 
             for s in V:
                 cs = np.where(s * det >= margin, c, np.inf)
                 charge[s] = np.maximum(charge[s], cs)
-                if relax is not None:
-                    flat = np.transpose(cs, order).reshape(n_h, -1)
-                    arg[s][j] = np.argmin(flat, axis=1)
-                    best[s][j] = flat[np.arange(n_h), arg[s][j]]
-                    R[s] = np.maximum(R[s], best[s][j])
         for s, Vs in V.items():
             ck = charge[s]
             if k == 0:
@@ -224,13 +224,6 @@ def dp_paths(model: Model, tr, F, fixed, stroke, max_speed: float, cell: float, 
         if np.isfinite(value):
             path = g[_backtrack(Vs, allowed)]
             out[s] = (np.column_stack([np.interp(tr.t, kt.t, path[:, i]) for i in range(3)]), value)
-        if relax is not None and np.isfinite(R[s].min()):
-            hb = int(np.argmin(R[s]))
-            idx = np.zeros((tr.n_poses, 3), dtype=int)
-            idx[:, held] = np.unravel_index(hb, (n_g,) * len(held)) if held else np.zeros((0,), int)
-            if free:
-                idx[:, list(free)] = np.column_stack(np.unravel_index(arg[s][:, hb], (n_g,) * len(free)))
-            relax[s] = (float(R[s][hb]), g[idx], best[s][:, hb])
     return out
 
 

@@ -300,7 +300,6 @@ def run_global(scenario, case, model, tr, F) -> Solution:
                  segment_points=nlp.n_segment_points)
     if not candidates:
         last = tried[-1]["ipopt"] if tried else "no start"
-        stats.pop("_relax", None)
         stats["checks_s"] = _CHECK_TIME[0]
         return Solution(rho1=np.zeros((0, 3)), status=f"failed: IPOPT {last}",
                         message="no feasible, singularity-consistent start or IPOPT solution", stats=stats)
@@ -372,9 +371,8 @@ def run_global(scenario, case, model, tr, F) -> Solution:
     seg_tried = (stats.get("segments") or {}).get("starts", [])
     stats["final_solve_s"] = next((x["solve_s"] for x in tried if f"ipopt[{x['start']}]" == label),
                                   next((x["solve_s"] for x in seg_tried if f"segments[{x['start']}]" == label), 0.0))
-    relax = stats.pop("_relax", None)
-    if relax:
-        bound = lower_bound(scenario, case, model, tr, F, relax, stats, (rho1, sg))
+    if s.lower_bound:
+        bound = lower_bound(scenario, case, model, tr, F, stats, (rho1, sg), [(c[2], c[3]) for c in candidates])
         result = max_force(pose_table(model, tr, F, rho1))
         stats["lower_bound_N"] = bound
         stats["gap"] = None if bound is None else (result - bound) / result

@@ -53,16 +53,14 @@ def _values_by_sign(paths) -> dict:
 def global_starts(scenario, case, model, tr, F, stats):
     """Candidate starts: ``[(label, rho1 (N, 3), sign of det(J2) to keep)]``. Fills ``stats``
     with ``dp_s``, ``dp_N``, ``initialiser_s`` and, for :func:`~prpr_nlp.methods.global_method.run_global`,
-    ``_relax`` (the lower bound's grid values) and ``_segment_starts`` (with segment points)."""
+    ``_segment_starts`` (with segment points)."""
     s = GlobalSettings.of(scenario)
     threads = solver_threads(s.threads)
     margin = s.guard_margin
     t0 = time.perf_counter()
     out = []
-    relax = {} if s.lower_bound else None
     dp = dp_paths(model, tr, F, case.fixed, scenario.manipulator.stroke_m, scenario.manipulator.max_speed_m_s,
-                  s.dp_grid_m, margin, threads, s.max_leg_swing_deg, relax)
-    stats["_relax"] = relax
+                  s.dp_grid_m, margin, threads, s.max_leg_swing_deg)
     if s.segment_points:  # starts for the segments' NLP (run_global), the interior points charged too
         seg = segment_dp_paths(model, tr, F, case.fixed, scenario.manipulator.stroke_m,
                                scenario.manipulator.max_speed_m_s, s.dp_grid_m, margin, s.segment_points + 1,

@@ -14,6 +14,8 @@ import numpy as np
 
 from ..evaluation.feasibility import feasibility_violation
 from ..evaluation.metrics import actuator_arrays, max_force, pose_table
+from ..model.combinations import free_indices
+from .relaxation import best_point, pose_values
 from .settings import GlobalSettings
 from .whole_trajectory import WholeTrajectoryNLP, verdict
 
@@ -29,20 +31,28 @@ BOUND_WITHIN, BOUND_ROUNDS, BOUND_ADD = 0.95, 4, 64
 BOUND_WALL_S = 10.0
 #: Iterations of a bound solve (seen: 500 without convergence with 21 held, 140 poses; 12 to 71 elsewhere).
 BOUND_MAX_ITER = 150
+#: Grid points a pose of the fine windows around the DP grid's best held lengths (relaxation.best_point).
+BOUND_WINDOW_POINTS = 30_000
+#: A pose outside the refined ones is added when its value exceeds the refined value by this (relative).
+BOUND_TOL = 1e-6
 
 
-def lower_bound(scenario, case, model, tr, F, relax, stats, result=None):
+def lower_bound(scenario, case, model, tr, F, stats, result=None, known=()):
     """The problem without coupling between poses (no velocity limits, no leg-swing limit;
     each pose's best on its own, the held lengths shared, one sign of det(J2) kept at
     every pose), at the poses only: its value is at most the NLP's, whatever
-    ``segment_points``. Its grid value (the DP's grid, from the DP's own costs) is
-    refined by IPOPT, per sign, on the poses that decide it (grid value within
-    :data:`BOUND_WITHIN` of the largest), started from the grid's best points, the
-    poses whose grid value exceeds the refined value added until there are none (a
-    subset's value is a relaxation too); the bound is the smaller of the two signs'.
-    ``result``, ``(rho1 (N, 3), sign)`` of the NLP's solution, is feasible for the
-    relaxation: for its sign, its own largest force on the refined poses is a value too,
-    and it is the first start, so the refined value never exceeds the result's force.
+    ``segment_points``.
+
+    Per sign, its best grid point (:func:`~prpr_nlp.methods.relaxation.best_point`: the held
+    lengths on ``bound_grid_m`` around the DP grid's best ones, the free lengths on the DP's grid
+    and, for the best few, on the fine grid) is refined by IPOPT on the poses that decide it
+    (value within :data:`BOUND_WITHIN` of the largest); the poses above the refined value at the
+    refined held lengths are added, at most :data:`BOUND_ADD` a round, until there are none (a
+    subset's value is a relaxation too). Every point of the relaxation restricted to those poses
+    gives a value: the grid point itself, each IPOPT solution that passes the checks, the result
+    ``(rho1 (N, 3), sign)`` and every other trajectory in ``known`` (``[(rho1, sign)]``, the
+    candidates the method verified) that keeps the margin there. So the
+    figure is never above any of them; the bound is the smaller of the two signs'.
     Each solve uses IPOPT's monotone barrier update, and the adaptive one if that fails
     (each failed on one combination of the seed where the other converged).
     A local refinement of a grid value: not a certificate (see docs/whole_trajectory_evidence.md)."""
@@ -50,14 +60,32 @@ def lower_bound(scenario, case, model, tr, F, relax, stats, result=None):
     s = GlobalSettings.of(scenario)
     margin = s.guard_margin
     lo, hi = scenario.manipulator.stroke_m
+    points = best_point(model, tr, F, case.fixed, (lo, hi), margin, s.dp_grid_m, s.bound_grid_m,
+                        BOUND_WINDOW_POINTS)
+    grid_s = time.perf_counter() - t0
+
+    def force(r):  # each pose's largest |tau| and det(J2)
+        steps = pose_table(model, tr, F, r)
+        return np.abs(actuator_arrays(steps)[1]).max(axis=1), steps["det_J2"]
+
+    trajectories = ([result] if result is not None else []) + list(known)
+    held = [i for i in range(3) if i not in free_indices(case.fixed)]
     per_sign = {}
-    for sg, (grid_value, rho1, per_pose) in sorted(relax.items()):
-        S_ = np.flatnonzero(per_pose >= BOUND_WITHIN * grid_value)
-        entry = {"grid_N": grid_value, "N": None, "iterations": 0, "solves": 0, "rounds": 0, "poses_refined": 0}
+    for sg in sorted(set(points) | {float(t[1]) for t in trajectories}):
+        # the largest |tau| of each verified trajectory of this sign at each pose, once: its value on
+        # any subset of the poses where it keeps the margin (the result first: IPOPT's first start)
+        own = [(r, *force(r)) for r, sg_r in trajectories if sg_r == sg]
+        if sg in points:
+            grid_value, _, per_pose, x = points[sg]
+        else:  # no grid point of this sign, but a trajectory that keeps the margin stands for it
+            kept = [o for o in own if np.all(sg * o[2] >= margin - 1e-6)]
+            if not kept:
+                continue
+            grid_value, (x, per_pose, _) = None, kept[0]
+        S_ = np.flatnonzero(per_pose >= BOUND_WITHIN * per_pose.max())
+        entry = {"grid_N": grid_value, "N": None, "iterations": 0, "solves": 0, "rounds": 0, "poses_refined": 0,
+                 "solve_s": 0.0}
         verdicts = []
-        own = result is not None and result[1] == sg
-        if own:  # the result's largest |tau| at each pose, once: its value on any subset of the poses
-            own_force = np.abs(actuator_arrays(pose_table(model, tr, F, result[0]))[1]).max(axis=1)
         for _ in range(BOUND_ROUNDS):
             sub = tr.subset(S_)
             nlp = WholeTrajectoryNLP(model, case.fixed, sub, F[S_], (lo, hi), scenario.manipulator.max_speed_m_s,
@@ -65,9 +93,12 @@ def lower_bound(scenario, case, model, tr, F, relax, stats, result=None):
                                      {"ipopt.max_iter": BOUND_MAX_ITER,
                                       "ipopt.max_wall_time": min(s.ipopt_max_wall_s, BOUND_WALL_S)},
                                      coupled=False)
-            # the result, restricted to these poses, is a point of the relaxation: its force is a value
-            values = [float(own_force[S_].max())] if own else []
-            for r0 in ([result[0][S_]] if own else []) + [rho1[S_]]:
+            # the grid point and the known trajectories, restricted to these poses, are points of
+            # the relaxation: their largest force there is a value
+            refined = []
+            values = [float(per_pose[S_].max())] + [float(f[S_].max()) for _, f, det in own
+                                                    if np.all(sg * det[S_] >= margin - 1e-6)]
+            for r0 in [r[S_] for r, _, _ in own[:1]] + [x[S_]]:
                 for monotone in (True, False):
                     r, _, st = nlp.solve(r0, sg, stage=0, warm=True, monotone=monotone)
                     steps = pose_table(model, sub, F[S_], r)
@@ -76,20 +107,26 @@ def lower_bound(scenario, case, model, tr, F, relax, stats, result=None):
                           and feasibility_violation(steps, sub, (lo, hi), np.inf, model.manipulator) is None)
                     entry["iterations"] += st["iterations"]
                     entry["solves"] += 1
+                    entry["solve_s"] += st["solve_s"]
                     verdicts.append(verdict(st))
                     if ok:
                         values.append(max_force(steps))
+                        refined.append((values[-1], r[0]))
                         break
-            if not values:  # the previous round's value stands: a subset's relaxation is one too
-                break
             entry.update(N=min(values), poses_refined=int(S_.size), rounds=entry["rounds"] + 1)
-            more = np.setdiff1d(np.flatnonzero(per_pose > entry["N"]), S_)
+            # the other poses at the held lengths of the best refinement (or of the grid point): a
+            # refined h may leave poses outside S_ far above its value (seen, 11 and 31 held: 293.7 N
+            # on 101 poses, where the grid point's poses said nothing)
+            at = per_pose if not refined or not held else pose_values(
+                model, tr, F, case.fixed, (lo, hi), margin, s.dp_grid_m, min(refined, key=lambda v: v[0])[1][held], sg)
+            more = np.setdiff1d(np.flatnonzero(at > entry["N"] * (1 + BOUND_TOL)), S_)
             if not more.size:  # every other pose's grid value, an upper estimate of its own, is below
                 break
-            S_ = np.union1d(S_, more[np.argsort(-per_pose[more], kind="stable")][:BOUND_ADD])
+            S_ = np.union1d(S_, more[np.argsort(-at[more], kind="stable")][:BOUND_ADD])
         entry["ipopt"] = ", ".join(dict.fromkeys(verdicts))  # the distinct verdicts, in order
         per_sign["+" if sg > 0 else "-"] = entry
     vals = [v["N"] for v in per_sign.values()]
     bound = None if not vals or None in vals else min(vals)
-    stats["lower_bound"] = {"grid_m": s.dp_grid_m, "signs": per_sign, "s": time.perf_counter() - t0}
+    stats["lower_bound"] = {"grid_m": s.dp_grid_m, "bound_grid_m": s.bound_grid_m, "window_points": BOUND_WINDOW_POINTS,
+                            "grid_s": grid_s, "signs": per_sign, "s": time.perf_counter() - t0}
     return bound

@@ -52,7 +52,7 @@ class GlobalSettings:
     points and the lower bound (docs/formulation.md, docs/whole_trajectory_evidence.md)."""
 
     formulation: str  # "lifted" (tau2 variables, J2^T tau2 = F) or "condensed" (tau2 = J2^-T F)
-    dp_grid_m: float  # cell of the dynamic-programming initialiser (and of the lower bound's grid)
+    dp_grid_m: float  # cell of the dynamic-programming initialiser (and of the lower bound's coarse grid)
     dp_start_grids_m: tuple  # further DP grids, the best path of each refined by one IPOPT solve
     second_stage: str  # "energy", "tau2" or "none"
     force_slack: float  # stage 2 keeps the max force within (1 + slack) of stage 1's
@@ -68,6 +68,7 @@ class GlobalSettings:
     segment_refine: int  # passes of refinement at the segments' peaks
     segment_tol: float  # relative excess a segment may have before it is refined
     lower_bound: bool  # compute the uncoupled lower bound
+    bound_grid_m: float  # the lower bound's fine grid of the held lengths
     threads: int  # parallel evaluations (0: automatic)
 
     @classmethod

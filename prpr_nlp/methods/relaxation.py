@@ -1,0 +1,189 @@
+"""The relaxation of the lower bound, on a grid (issue 13, section 4).
+
+Without the coupling between poses (no velocity limit, no leg swing) each pose is at its own
+best, and only the held base lengths ``h`` are shared:
+
+    r(h) = max_k m_k(h),    m_k(h) = min_x c_k(h, x)    (x: the free base lengths)
+
+and the relaxation's value is ``min_h r(h)``. ``c_k`` is the DP's cost (the largest |tau|, +inf
+off the stroke or on the wrong side of the margin of det(J2)), from the model's per-leg columns
+(:func:`~prpr_nlp.methods.dp_initialiser.axis_costs`), and a subset of the poses gives
+``r_S(h) <= r(h)``: a relaxation too.
+
+:func:`best_point` searches it on a grid. The DP's grid, good enough to start the NLP, is too coarse
+here: on the seed with 11 and 31 held it gave 395.65 N for the ``+`` sign, its local refinement
+393.38 N, and the bound then reported was 387.31 N, while the relaxation has a point of 368.08 N
+on a 2 mm grid (docs/whole_trajectory_evidence.md, section 9). A search, not a certificate: a finer
+or wider one may find a lower point.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..model.combinations import free_indices
+from .dp_initialiser import axis_costs, leg_columns
+
+
+def grid(stroke, cell: float) -> np.ndarray:
+    """The grid of cell about ``cell`` over the stroke, ends included (as the DP's)."""
+    lo, hi = stroke
+    return np.linspace(lo, hi, max(2, int(round((hi - lo) / cell)) + 1))
+
+
+class LegTables:
+    """What each leg contributes at every pose and at each base length of ``u``, from one
+    model evaluation (leg i depends on ``rho_i1`` alone): the columns of ``J2^T``,
+    ``max(1, |a_i|)`` and whether ``rho_i2`` is within the stroke."""
+
+    def __init__(self, model, tr, F, u, stroke):
+        self.u, self.F = np.asarray(u, float), np.asarray(F, float)
+        cols, a, rho2 = leg_columns(model, tr, F, self.u)
+        lo, hi = stroke
+        self.cols, self.sc, self.ok = cols, np.maximum(1.0, np.abs(a)), (rho2 >= lo) & (rho2 <= hi)
+
+    def index(self, values) -> list:
+        """Indices into ``u`` of each leg's grid values."""
+        return [np.searchsorted(self.u, v) for v in values]
+
+    def costs(self, poses, idx):
+        """The cost and det(J2) at the poses ``poses`` on the grid ``idx`` (:meth:`index`):
+        (P, n_1, n_2, n_3) each."""
+        c = [self.cols[poses][..., i][:, idx[i]] for i in range(3)]
+        sc = [self.sc[poses][:, idx[i], i] for i in range(3)]
+        ok = [self.ok[poses][:, idx[i], i] for i in range(3)]
+        return axis_costs(c, sc, ok, self.F[poses])
+
+
+#: Grid points evaluated at once (poses x grid): a few arrays of this many doubles.
+CHUNK_POINTS = 1 << 20
+
+
+def _chunks(n_poses: int, shape) -> list:
+    """Pose index ranges holding about :data:`CHUNK_POINTS` grid points each."""
+    per = max(1, CHUNK_POINTS // int(np.prod(shape)))
+    return [np.arange(a, min(a + per, n_poses)) for a in range(0, n_poses, per)]
+
+
+def held_table(tab: LegTables, poses, fixed, margin: float, values, signs=(1.0, -1.0)) -> dict:
+    """``{sign: r(h)}``, ``r(h) = max_k m_k(h)`` over ``poses`` at every held grid point (the
+    held axes flattened in leg order), leg i on the grid ``values[i]``. The running maximum is
+    the only table kept: the memory is that of a chunk of poses' grids."""
+    free = free_indices(fixed)
+    held = [i for i in range(3) if i not in free]
+    idx = tab.index(values)
+    n_h = int(np.prod([len(values[i]) for i in held])) if held else 1
+    R = {s: np.full(n_h, -np.inf) for s in signs}
+    for j in _chunks(len(poses), [len(v) for v in values]):
+        c, det = tab.costs(poses[j], idx)
+        for s in signs:
+            flat = np.transpose(np.where(s * det >= margin, c, np.inf), [0] + [1 + i for i in held + free])
+            np.maximum(R[s], flat.reshape(len(j), n_h, -1).min(axis=2).max(axis=0), out=R[s])
+    return R
+
+
+def pose_minima(tab: LegTables, poses, margin: float, values, sign: float):
+    """Each pose's own minimum of the cost, leg i on the grid ``values[i]`` (a held leg: one
+    value), and where it is: ``(per_pose (P,), x (P, 3))``."""
+    idx = tab.index(values)
+    shape = [len(v) for v in values]
+    per_pose, x = np.empty(len(poses)), np.zeros((len(poses), 3))
+    for j in _chunks(len(poses), shape):
+        c, det = tab.costs(poses[j], idx)
+        cs = np.where(sign * det >= margin, c, np.inf).reshape(len(j), -1)
+        k = np.argmin(cs, axis=1)
+        per_pose[j] = cs[np.arange(len(j)), k]
+        x[j] = np.column_stack([np.asarray(values[i])[m] for i, m in enumerate(np.unravel_index(k, shape))])
+    return per_pose, x
+
+
+#: Held lengths re-evaluated with the free ones on the fine grid: the best of each held grid (coarse
+#: free lengths), at most this many in all.
+RERANK = 16
+#: Poses evaluated at once on the fine grid in that re-evaluation.
+LAZY_POSES = 16
+
+
+def best_point(model, tr, F, fixed, stroke, margin: float, coarse: float, fine: float,
+               window_points: int = 30_000):
+    """The relaxation's best grid point for each sign, every pose evaluated:
+    ``{sign: (value, h, per_pose (N,), x (N, 3))}``: the held lengths ``h`` shared by every pose,
+    each pose's own minimum there and its base lengths, ``value`` the largest of the minima.
+
+    The held lengths are searched on the fine grid within one coarse cell of each of the best
+    coarse points, the free ones on the coarse grid, as many windows as ``window_points`` grid
+    points a pose allow (at least one; on the seed's cells: 4 with one length held, 5 with two, 7
+    with three; 4 missed the best 7 mm point of a 41-pose spiral with all three held, 8 found it).
+    The value moves steeply with the held lengths (seed, 11 and 31 held, ``+``: 395.65 N on the
+    14 mm grid, 373.48 N with the held lengths on a 2 mm grid). The :data:`RERANK` best are
+    evaluated again with the free lengths on the fine grid too, which ranks them otherwise (the
+    same combination: 368.08 N at held lengths that ranked 9th with the coarse free grid).
+    Without held lengths (the poses independent) the coarse grid alone, which IPOPT refines pose
+    by pose."""
+    free = free_indices(fixed)
+    held = [i for i in range(3) if i not in free]
+    gc, gf = grid(stroke, coarse), grid(stroke, fine)
+    g_free = np.union1d(gc, gf) if held else gc
+    poses = np.arange(tr.n_poses)
+    tab = LegTables(model, tr, F, g_free, stroke)
+    per_window = (2 * int(np.floor((gc[1] - gc[0]) / (gf[1] - gf[0]) + 1e-9)) + 2) ** len(held) * gc.size ** len(free)
+    windows = max(1, window_points // per_window) if held else 0
+    out = {}
+    for sg, R in held_table(tab, poses, fixed, margin, [gc] * 3).items():
+        searched = [(R, [gc] * 3)]
+        for k in np.argsort(R, kind="stable")[:windows]:
+            if not np.isfinite(R[k]):
+                break
+            vals = [gc] * 3
+            for i, c in zip(held, gc[list(np.unravel_index(k, (gc.size,) * len(held)))]):
+                # the coarse point itself too: a window's value is never above it
+                vals[i] = np.union1d(gf[np.abs(gf - c) <= (gc[1] - gc[0]) * (1 + 1e-9)], [c])
+            searched.append((None, vals))
+        ranked = {}  # held lengths -> their value with the coarse free grid
+        for R, vals in searched:
+            R = held_table(tab, poses, fixed, margin, vals, (sg,))[sg] if R is None else R
+            for k in np.argsort(R, kind="stable")[:RERANK]:
+                if np.isfinite(R[k]):
+                    where = np.unravel_index(k, [len(vals[i]) for i in held])
+                    h = tuple(float(vals[i][m]) for i, m in zip(held, where))
+                    ranked[h] = min(ranked.get(h, np.inf), float(R[k]))
+        best = (np.inf, None)
+        for h in sorted(ranked, key=lambda h_: (ranked[h_], h_))[:RERANK]:
+            at = lambda g_: [g_ if i in free else np.array([h[held.index(i)]]) for i in range(3)]  # noqa: E731
+            v, per_pose, x = _lazy_value(tab, poses, margin, at(gc), at(g_free), sg, best[0])
+            if v < best[0]:
+                best = (v, (list(h), per_pose, x))
+        if best[1] is not None:
+            out[sg] = (best[0], *best[1])
+    return out
+
+
+def _lazy_value(tab, poses, margin, coarse_at, fine_at, sign, beat: float):
+    """``(max_k m_k, per_pose, x)`` with the free lengths on ``fine_at``, stopped with a value of at
+    least ``beat`` as soon as it cannot be below it. The coarse grid's minima are upper estimates
+    of the fine ones, so the poses are taken from the largest estimate down, and the rest skipped
+    once the largest fine minimum so far is at least the next estimate (it is then the maximum):
+    ``per_pose`` and ``x`` are the fine grid's where evaluated, the coarse grid's elsewhere, a point
+    of the relaxation whose value is the one returned."""
+    per_pose, x = pose_minima(tab, poses, margin, coarse_at, sign)
+    order = np.argsort(-per_pose, kind="stable")
+    top = -np.inf
+    for a in range(0, order.size, LAZY_POSES):
+        j = order[a:a + LAZY_POSES]
+        if per_pose[j[0]] <= top or top >= beat:
+            break
+        per_pose[j], x[j] = pose_minima(tab, poses[j], margin, fine_at, sign)
+        top = max(top, float(per_pose[j].max()))
+    return max(top, float(per_pose.max())), per_pose, x
+
+
+def pose_values(model, tr, F, fixed, stroke, margin: float, coarse: float, h, sign: float) -> np.ndarray:
+    """Each pose's own minimum with the held lengths at ``h`` (leg order) and the free ones on the
+    coarse grid: an upper estimate of ``m_k(h)`` at every pose, to find the poses a refined ``h``
+    leaves above its value."""
+    free = free_indices(fixed)
+    held = [i for i in range(3) if i not in free]
+    gc = grid(stroke, coarse)
+    vals = [gc if i in free else np.array([h[held.index(i)]]) for i in range(3)]
+    tab = LegTables(model, tr, F, np.union1d(gc, np.asarray(h, float)), stroke)
+    return pose_minima(tab, np.arange(tr.n_poses), margin, vals, sign)[0]
