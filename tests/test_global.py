@@ -313,8 +313,8 @@ def test_lower_bound_is_never_above_a_verified_trajectory(monkeypatch):
     res = api.solve(sc, "global", ["31"])
     assert res.ok, res.status
     assert res.stats["lower_bound_N"] <= res.max_force_N * (1 + 1e-9)
-    for e in res.stats["lower_bound"]["signs"].values():
-        assert e["grid_N"] is None or e["N"] < e["grid_N"]
+    own = res.stats["lower_bound"]["signs"]["+" if res.stats["det_sign"] > 0 else "-"]
+    assert own["grid_N"] is None or own["N"] < own["grid_N"]  # the result's sign: below the grid point
 
 
 def test_lower_bound_keeps_the_results_own_value_when_every_refinement_fails(monkeypatch):

@@ -50,7 +50,7 @@ def test_leg_tables_give_the_models_statics_on_uneven_grids(seed41):
 
 @pytest.mark.parametrize("fixed", [("21",), ("11", "31")])
 def test_held_table_is_the_max_over_poses_of_each_poses_min(seed41, fixed):
-    """r(h) = max_k min_x c_k(h, x), by brute force through the model, chunked or not."""
+    """r(h) = max_k min_x c_k(h, x), by brute force through the model."""
     model, tr, F = seed41
     g = np.linspace(0.01, 0.29, 6)
     tab = rx.LegTables(model, tr, F, g, STROKE)
@@ -120,4 +120,27 @@ def test_the_lazy_value_is_the_fine_grids_maximum(seed41):
     full = rx.pose_minima(tab, poses, MARGIN, [u, u, h], 1.0)[0]
     assert np.isfinite(v) and v == pytest.approx(full.max(), rel=1e-12)
     assert np.all(per_pose >= full - 1e-9)  # the coarse estimates where it stopped: never below
-    assert rx._lazy_value(tab, poses, MARGIN, [gc, gc, h], [u, u, h], 1.0, 0.0)[0] >= 0.0
+    # told to beat a value below the maximum, it stops early: a value at least that, fewer poses fine
+    calls = []
+    real = rx.pose_minima
+    spy = lambda *a: calls.append(len(a[1])) or real(*a)  # noqa: E731
+    beat = 0.9 * full.max()
+    try:
+        rx.pose_minima = spy
+        v2 = rx._lazy_value(tab, poses, MARGIN, [gc, gc, h], [u, u, h], 1.0, beat)[0]
+    finally:
+        rx.pose_minima = real
+    assert v2 >= beat and sum(calls[1:]) < tr.n_poses
+
+
+def test_a_bound_grid_whose_tables_would_not_fit_is_refused():
+    """The per-leg tables over every pose: 120 bytes per pose and grid value, at most 2 GiB."""
+    from prpr_nlp import api
+    from prpr_nlp.exceptions import ScenarioError
+    with pytest.raises(ScenarioError, match=r"^solver.bound_grid_m: the lower bound's tables over 2571 values of a "
+                                            r"base length need about 5.75 GiB for 20000 poses \(at most 2 GiB\), "
+                                            r"got 0.00018$"):
+        api.load_scenario(api.configs_dir() / "spiral.yaml", trajectory={"poses": 20000},
+                          solver={"bound_grid_m": 0.00018})
+    api.load_scenario(api.configs_dir() / "spiral.yaml", trajectory={"poses": 20000},
+                      solver={"bound_grid_m": 0.00018, "lower_bound": False})  # no bound, no tables

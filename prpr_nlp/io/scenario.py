@@ -18,6 +18,7 @@ import unicodedata
 import numpy as np
 
 from ..exceptions import ScenarioError
+from ..methods import relaxation
 from ..methods.registry import METHODS
 from ..model import RPR, Geometry, Model, Trajectory
 from ..model import trajectory as traj_mod
@@ -169,20 +170,30 @@ def _fixed(path, v) -> list[tuple[str, ...]]:
 DP_MAX_BYTES = 4 * 2**30
 
 
-#: Fine points a held length may have in one window of the lower bound (one DP cell either side):
-#: with three held, a pose's window is their cube (4.1 million float64 points at 160, several arrays
-#: of them at once).
+#: Values a held length may have in one window of the lower bound (one DP cell either side): with
+#: three held, a pose's window is their cube (4.1 million float64 points at 160, several arrays of
+#: them at once).
 BOUND_WINDOW_MAX = 160
+#: Memory of the lower bound's per-leg tables, 120 bytes per pose and grid value.
+BOUND_TABLE_BYTES = 2 * 2**30
 
 
-def _bound_grid(solver: dict) -> None:
-    """A lower-bound grid so fine against the DP's that one pose's window would not fit in memory."""
+def _bound_grid(solver: dict, stroke, n_poses: int) -> None:
+    """A lower-bound grid so fine against the DP's that one pose's window, or the tables over every
+    pose, would not fit in memory (the grids as ``relaxation`` builds them)."""
+    if not solver["lower_bound"]:
+        return
     coarse, fine = solver["dp_grid_m"], solver["bound_grid_m"]
-    points = 2 * int(coarse / fine + 1e-9) + 2
-    if solver["lower_bound"] and points > BOUND_WINDOW_MAX:
+    points = relaxation.window_size(stroke, coarse, fine)
+    if points > BOUND_WINDOW_MAX:
         raise ScenarioError("solver.bound_grid_m", f"a window of one DP cell ({coarse:g} m) either side would hold "
-                            f"{points} points a held length (at most {BOUND_WINDOW_MAX}: a cell of at least "
-                            f"{2 * coarse / (BOUND_WINDOW_MAX - 2):.3g} m)", fine)
+                            f"{points} values a held length (at most {BOUND_WINDOW_MAX})", fine)
+    n_u = np.union1d(relaxation.fine_values(stroke, coarse, fine), relaxation.free_values(stroke, coarse, fine, 1)).size
+    need = 120.0 * n_poses * n_u
+    if need > BOUND_TABLE_BYTES:
+        raise ScenarioError("solver.bound_grid_m", f"the lower bound's tables over {n_u} values of a base length need "
+                            f"about {need / 2**30:.3g} GiB for {n_poses} poses (at most "
+                            f"{BOUND_TABLE_BYTES / 2**30:g} GiB)", fine)
 
 
 def _dp_grid_sizes(solver: dict, stroke, n_poses: int | None = None) -> None:
@@ -345,7 +356,7 @@ def from_dict(raw, base_dir=".") -> Scenario:
                             "global")
     if any(c.method == "global" for c in cases):
         _dp_grid_sizes(solver, manip["stroke_m"], tr.n_poses)
-        _bound_grid(solver)
+        _bound_grid(solver, manip["stroke_m"], tr.n_poses)
     _check_reachable(sc, tr)
     return sc
 

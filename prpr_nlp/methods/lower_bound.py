@@ -46,13 +46,14 @@ def lower_bound(scenario, case, model, tr, F, stats, result=None, known=()):
     Per sign, its best grid point (:func:`~prpr_nlp.methods.relaxation.best_point`: the held
     lengths on ``bound_grid_m`` around the DP grid's best ones, the free lengths on the DP's grid
     and, for the best few, on the fine grid) is refined by IPOPT on the poses that decide it
-    (value within :data:`BOUND_WITHIN` of the largest); the poses above the refined value at the
-    refined held lengths are added, at most :data:`BOUND_ADD` a round, until there are none (a
-    subset's value is a relaxation too). Every point of the relaxation restricted to those poses
+    (value within :data:`BOUND_WITHIN` of the largest); the poses above the round's figure at the
+    held lengths of its best IPOPT solution are added, at most :data:`BOUND_ADD` a round, until
+    there are none (a subset's value is a relaxation too). Every point of the relaxation restricted to those poses
     gives a value: the grid point itself, each IPOPT solution that passes the checks, the result
     ``(rho1 (N, 3), sign)`` and every other trajectory in ``known`` (``[(rho1, sign)]``, the
-    candidates the method verified) that keeps the margin there. So the
-    figure is never above any of them; the bound is the smaller of the two signs'.
+    candidates the method verified) that keeps the margin there (to 1e-6 in det(J2)). So the figure
+    is never above the grid point's value nor any of those trajectories' forces; the bound is the
+    smaller of the two signs' (a sign with neither a grid point nor a trajectory is left out).
     Each solve uses IPOPT's monotone barrier update, and the adaptive one if that fails
     (each failed on one combination of the seed where the other converged).
     A local refinement of a grid value: not a certificate (see docs/whole_trajectory_evidence.md)."""
@@ -86,7 +87,8 @@ def lower_bound(scenario, case, model, tr, F, stats, result=None, known=()):
         entry = {"grid_N": grid_value, "N": None, "iterations": 0, "solves": 0, "rounds": 0, "poses_refined": 0,
                  "solve_s": 0.0}
         verdicts = []
-        for _ in range(BOUND_ROUNDS):
+        starts = [r for r, _, _ in own[:1]] + ([] if own and x is own[0][0] else [x])  # the same start once
+        for rnd in range(BOUND_ROUNDS):
             sub = tr.subset(S_)
             nlp = WholeTrajectoryNLP(model, case.fixed, sub, F[S_], (lo, hi), scenario.manipulator.max_speed_m_s,
                                      margin, "condensed", "none",
@@ -98,9 +100,9 @@ def lower_bound(scenario, case, model, tr, F, stats, result=None, known=()):
             refined = []
             values = [float(per_pose[S_].max())] + [float(f[S_].max()) for _, f, det in own
                                                     if np.all(sg * det[S_] >= margin - 1e-6)]
-            for r0 in [r[S_] for r, _, _ in own[:1]] + [x[S_]]:
+            for r0 in starts:
                 for monotone in (True, False):
-                    r, _, st = nlp.solve(r0, sg, stage=0, warm=True, monotone=monotone)
+                    r, _, st = nlp.solve(r0[S_], sg, stage=0, warm=True, monotone=monotone)
                     steps = pose_table(model, sub, F[S_], r)
                     ok = (st["success"] and np.all(np.isfinite(steps["det_J2"]))
                           and np.all(sg * steps["det_J2"] >= margin - 1e-6)
@@ -114,13 +116,15 @@ def lower_bound(scenario, case, model, tr, F, stats, result=None, known=()):
                         refined.append((values[-1], r[0]))
                         break
             entry.update(N=min(values), poses_refined=int(S_.size), rounds=entry["rounds"] + 1)
+            if rnd == BOUND_ROUNDS - 1:
+                break
             # the other poses at the held lengths of the best refinement (or of the grid point): a
             # refined h may leave poses outside S_ far above its value (seen, 11 and 31 held: 293.7 N
             # on 101 poses, where the grid point's poses said nothing)
             at = per_pose if not refined or not held else pose_values(
                 model, tr, F, case.fixed, (lo, hi), margin, s.dp_grid_m, min(refined, key=lambda v: v[0])[1][held], sg)
             more = np.setdiff1d(np.flatnonzero(at > entry["N"] * (1 + BOUND_TOL)), S_)
-            if not more.size:  # every other pose's grid value, an upper estimate of its own, is below
+            if not more.size:  # every other pose's grid value, an upper estimate of its own, is below the figure
                 break
             S_ = np.union1d(S_, more[np.argsort(-at[more], kind="stable")][:BOUND_ADD])
         entry["ipopt"] = ", ".join(dict.fromkeys(verdicts))  # the distinct verdicts, in order

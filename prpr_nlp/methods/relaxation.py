@@ -31,6 +31,45 @@ def grid(stroke, cell: float) -> np.ndarray:
     return np.linspace(lo, hi, max(2, int(round((hi - lo) / cell)) + 1))
 
 
+def fine_values(stroke, coarse: float, fine: float) -> np.ndarray:
+    """The coarse grid and the fine one together, a fine value within round-off of a coarse one
+    taken as that one (``linspace`` gives 0.248 on one grid and 0.24799999999999997 on the other:
+    the same held lengths twice among the few re-evaluated)."""
+    gc, gf = grid(stroke, coarse), grid(stroke, fine)
+    k = np.clip(np.searchsorted(gc, gf), 1, gc.size - 1)
+    near = np.where(np.abs(gf - gc[k - 1]) <= np.abs(gf - gc[k]), gc[k - 1], gc[k])
+    tol = 1e-9 * (stroke[1] - stroke[0])
+    return np.union1d(gc, np.where(np.abs(gf - near) <= tol, near, gf))
+
+
+def window(values: np.ndarray, centre: float, cell: float) -> np.ndarray:
+    """The values within one cell of ``centre`` (the centre among them when it is one)."""
+    return values[np.abs(values - centre) <= cell * (1 + 1e-9)]
+
+
+def window_size(stroke, coarse: float, fine: float) -> int:
+    """Values a held length has in its largest window (one coarse cell either side of a coarse point)."""
+    gc, u = grid(stroke, coarse), fine_values(stroke, coarse, fine)
+    return max(window(u, c, gc[1] - gc[0]).size for c in gc)
+
+
+#: A free length's fine grid in the re-evaluation has at most this many points, and the free
+#: lengths of one pose together at most FREE_POINTS_MAX: what one pose's grid may take in memory
+#: (several float64 arrays of that many points at once).
+FREE_AXIS_MAX, FREE_POINTS_MAX = 1000, 1 << 20
+
+
+def free_values(stroke, coarse: float, fine: float, n_free: int) -> np.ndarray:
+    """A free length's grid in the re-evaluation: the fine one, coarser if it would exceed
+    :data:`FREE_AXIS_MAX` or, over ``n_free`` lengths, :data:`FREE_POINTS_MAX` points; with the
+    coarse grid's values."""
+    lo, hi = stroke
+    n = min(grid(stroke, fine).size, FREE_AXIS_MAX, int(FREE_POINTS_MAX ** (1 / max(1, n_free)) + 1e-9))
+    if n >= grid(stroke, fine).size:
+        return fine_values(stroke, coarse, fine)
+    return fine_values(stroke, coarse, (hi - lo) / (n - 1))
+
+
 class LegTables:
     """What each leg contributes at every pose and at each base length of ``u``, from one
     model evaluation (leg i depends on ``rho_i1`` alone): the columns of ``J2^T``,
@@ -43,8 +82,10 @@ class LegTables:
         self.cols, self.sc, self.ok = cols, np.maximum(1.0, np.abs(a)), (rho2 >= lo) & (rho2 <= hi)
 
     def index(self, values) -> list:
-        """Indices into ``u`` of each leg's grid values."""
-        return [np.searchsorted(self.u, v) for v in values]
+        """Indices into ``u`` of each leg's grid values (every one a value of ``u``)."""
+        idx = [np.searchsorted(self.u, v) for v in values]
+        assert all(np.array_equal(self.u[np.minimum(i, self.u.size - 1)], v) for i, v in zip(idx, values))
+        return idx
 
     def costs(self, poses, idx):
         """The cost and det(J2) at the poses ``poses`` on the grid ``idx`` (:meth:`index`):
@@ -99,7 +140,7 @@ def pose_minima(tab: LegTables, poses, margin: float, values, sign: float):
 
 #: Held lengths re-evaluated with the free ones on the fine grid: the best of each held grid (coarse
 #: free lengths), at most this many in all.
-RERANK = 16
+RERANK = 24
 #: Poses evaluated at once on the fine grid in that re-evaluation.
 LAZY_POSES = 16
 
@@ -117,16 +158,16 @@ def best_point(model, tr, F, fixed, stroke, margin: float, coarse: float, fine: 
     The value moves steeply with the held lengths (seed, 11 and 31 held, ``+``: 395.65 N on the
     14 mm grid, 373.48 N with the held lengths on a 2 mm grid). The :data:`RERANK` best are
     evaluated again with the free lengths on the fine grid too, which ranks them otherwise (the
-    same combination: 368.08 N at held lengths that ranked 9th with the coarse free grid).
+    same combination: 368.08 N at held lengths that ranked 14th with the coarse free grid).
     Without held lengths (the poses independent) the coarse grid alone, which IPOPT refines pose
     by pose."""
     free = free_indices(fixed)
     held = [i for i in range(3) if i not in free]
-    gc, gf = grid(stroke, coarse), grid(stroke, fine)
-    g_free = np.union1d(gc, gf) if held else gc
+    gc, u = grid(stroke, coarse), fine_values(stroke, coarse, fine)
+    g_free = free_values(stroke, coarse, fine, len(free)) if held else gc
     poses = np.arange(tr.n_poses)
-    tab = LegTables(model, tr, F, g_free, stroke)
-    per_window = (2 * int(np.floor((gc[1] - gc[0]) / (gf[1] - gf[0]) + 1e-9)) + 2) ** len(held) * gc.size ** len(free)
+    tab = LegTables(model, tr, F, np.union1d(u, g_free) if held else gc, stroke)
+    per_window = window_size(stroke, coarse, fine) ** len(held) * gc.size ** len(free)
     windows = max(1, window_points // per_window) if held else 0
     out = {}
     for sg, R in held_table(tab, poses, fixed, margin, [gc] * 3).items():
@@ -136,8 +177,7 @@ def best_point(model, tr, F, fixed, stroke, margin: float, coarse: float, fine: 
                 break
             vals = [gc] * 3
             for i, c in zip(held, gc[list(np.unravel_index(k, (gc.size,) * len(held)))]):
-                # the coarse point itself too: a window's value is never above it
-                vals[i] = np.union1d(gf[np.abs(gf - c) <= (gc[1] - gc[0]) * (1 + 1e-9)], [c])
+                vals[i] = window(u, c, gc[1] - gc[0])  # the coarse point too: never above its value
             searched.append((None, vals))
         ranked = {}  # held lengths -> their value with the coarse free grid
         for R, vals in searched:
