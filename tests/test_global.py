@@ -186,6 +186,9 @@ def _assert_same_results(a, b):
         for k in ("max_force_N", "max_force_between_steps_N", "energy_J"):
             assert getattr(x, k) == pytest.approx(getattr(y, k), rel=1e-6), (x.case, k)
         assert x.singularity_crossings == y.singularity_crossings == 0
+        # the lower bound is a figure of the same problem too (its grids are in base lengths)
+        assert x.stats["lower_bound_N"] is not None
+        assert x.stats["lower_bound_N"] == pytest.approx(y.stats["lower_bound_N"], rel=1e-6), x.case
 
 
 #: the combination whose stage 2 failed on the negated seed wrench, and one with every base joint free
