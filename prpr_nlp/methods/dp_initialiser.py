@@ -148,6 +148,12 @@ def _min_over_moves(V: np.ndarray, axis: int, allowed: np.ndarray) -> np.ndarray
     return np.moveaxis(out, 0, axis)
 
 
+def grid(stroke, cell: float) -> np.ndarray:
+    """The grid of cell about ``cell`` over the stroke, ends included: the DP's, and the lower bound's."""
+    lo, hi = stroke
+    return np.linspace(lo, hi, max(2, int(round((hi - lo) / cell)) + 1))
+
+
 def knot_poses(dt: np.ndarray, max_speed: float, cell: float) -> np.ndarray:
     """Pose 0, then every pose reached at least ``cell / max_speed`` after the previous
     knot; the last pose ends the last interval (a short remainder joins the one before)."""
@@ -180,9 +186,8 @@ def dp_paths(model: Model, tr, F, fixed, stroke, max_speed: float, cell: float, 
     allowed path: ``rho1`` at every pose (linear in time between the knots) and
     ``value`` its largest force over the knots.
     """
-    lo, hi = stroke
-    n_g = max(2, int(round((hi - lo) / cell)) + 1)
-    g = np.linspace(lo, hi, n_g)
+    g = grid(stroke, cell)
+    n_g = g.size
     h = g[1] - g[0]
     free = free_indices(fixed)
     F = np.asarray(F)

@@ -69,7 +69,9 @@ def lower_bound(scenario, case, model, tr, F, stats, result=None, known=()):
         steps = pose_table(model, tr, F, r)
         return np.abs(actuator_arrays(steps)[1]).max(axis=1), steps["det_J2"]
 
-    trajectories = ([result] if result is not None else []) + list(known)
+    # the result first (IPOPT's first start); it is usually one of ``known`` too: once
+    trajectories = ([result] if result is not None else []) + [k for k in known
+                                                               if result is None or k[0] is not result[0]]
     held = [i for i in range(3) if i not in free_indices(case.fixed)]
     per_sign = {}
     for sg in sorted(set(points) | {float(t[1]) for t in trajectories}):

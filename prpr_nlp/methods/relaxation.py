@@ -22,13 +22,14 @@ from __future__ import annotations
 import numpy as np
 
 from ..model.combinations import free_indices
-from .dp_initialiser import axis_costs, leg_columns
+from .dp_initialiser import axis_costs, grid, leg_columns
 
 
-def grid(stroke, cell: float) -> np.ndarray:
-    """The grid of cell about ``cell`` over the stroke, ends included (as the DP's)."""
-    lo, hi = stroke
-    return np.linspace(lo, hi, max(2, int(round((hi - lo) / cell)) + 1))
+def held_at(fixed, h, free_values) -> list:
+    """Each leg's grid: a held one at its value of ``h`` (leg order), a free one on ``free_values``."""
+    free = free_indices(fixed)
+    held = [i for i in range(3) if i not in free]
+    return [free_values if i in free else np.array([h[held.index(i)]]) for i in range(3)]
 
 
 def fine_values(stroke, coarse: float, fine: float) -> np.ndarray:
@@ -189,8 +190,8 @@ def best_point(model, tr, F, fixed, stroke, margin: float, coarse: float, fine: 
                     ranked[h] = min(ranked.get(h, np.inf), float(R[k]))
         best = (np.inf, None)
         for h in sorted(ranked, key=lambda h_: (ranked[h_], h_))[:RERANK]:
-            at = lambda g_: [g_ if i in free else np.array([h[held.index(i)]]) for i in range(3)]  # noqa: E731
-            v, per_pose, x = _lazy_value(tab, poses, margin, at(gc), at(g_free), sg, best[0])
+            v, per_pose, x = _lazy_value(tab, poses, margin, held_at(fixed, h, gc), held_at(fixed, h, g_free), sg,
+                                         best[0])
             if v < best[0]:
                 best = (v, (list(h), per_pose, x))
         if best[1] is not None:
@@ -221,9 +222,7 @@ def pose_values(model, tr, F, fixed, stroke, margin: float, coarse: float, h, si
     """Each pose's own minimum with the held lengths at ``h`` (leg order) and the free ones on the
     coarse grid: an upper estimate of ``m_k(h)`` at every pose, to find the poses a refined ``h``
     leaves above its value."""
-    free = free_indices(fixed)
-    held = [i for i in range(3) if i not in free]
     gc = grid(stroke, coarse)
-    vals = [gc if i in free else np.array([h[held.index(i)]]) for i in range(3)]
+    vals = held_at(fixed, h, gc)
     tab = LegTables(model, tr, F, np.union1d(gc, np.asarray(h, float)), stroke)
     return pose_minima(tab, np.arange(tr.n_poses), margin, vals, sign)[0]
