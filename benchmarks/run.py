@@ -5,6 +5,7 @@
     python benchmarks/run.py global     # method global per DOKR combination
     python benchmarks/run.py formulations  # condensed versus lifted, warm and cold starts
     python benchmarks/run.py scaling    # build/solve time and peak memory against the number of poses
+    python benchmarks/run.py case_scaling  # the whole global case (every phase) against the number of poses
     python benchmarks/run.py all
 
 Figures are medians over repeated runs, with min and max. Results are measured on
@@ -362,6 +363,83 @@ def scaling_table(rows, repeats) -> None:
                 + "; ".join(fits) + ". " + " ".join(verdicts))
 
 
+CASE_SCALING_HEADER = ["poses", "status", "max_N", "between_steps_N", "energy_J", "lower_bound_N", "init_s",
+                       "build_s", "stage1_s", "stage2_s", "bound_s", "checks_s", "stage1_iterations",
+                       "stage2_iterations", "stage2_s_per_iteration", "wall_median_s", "wall_min_s", "wall_max_s",
+                       "peak_rss_MiB"]
+#: the phases of a case, from its stats, in the order of CASE_SCALING_HEADER
+CASE_PHASES = ("init_s", "build_s", "stage1_s", "stage2_s", "bound_s", "checks_s")
+
+
+def _phases(st) -> list[float]:
+    return [st.get("initialiser_s", 0.0), st.get("build_s", 0.0), st.get("stage1_solve_s", 0.0),
+            (st.get("stage2") or {}).get("solve_s", 0.0), (st.get("lower_bound") or {}).get("s", 0.0),
+            st.get("checks_s", 0.0)]
+
+
+def _case_one(poses: int, repeats: int) -> dict:
+    """The whole ``global`` case with nothing held on the seed spiral at ``poses`` poses, every
+    default setting, ``repeats`` times in this (fresh) process: what a user's run costs."""
+    import resource
+
+    from prpr_nlp.evaluation.case_result import build_case_result
+    from prpr_nlp.methods.global_method import run_global
+
+    raw = yaml.safe_load((ROOT / "configs" / "spiral.yaml").read_text())
+    raw["trajectory"]["poses"] = poses
+    sc = S.from_dict(raw)
+    tr = sc.build_trajectory()
+    F, model = sc.build_wrench(tr), Model(sc.manipulator.geometry)
+    case = _global_case(sc, ())
+    walls, phases, runs = [], [], []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        sol = run_global(sc, case, model, tr, F)
+        walls.append(time.perf_counter() - t0)
+        res = build_case_result(case, model, tr, F, sol, sc, walls[-1])
+        phases.append(_phases(res.stats))
+        runs.append((res.status, res.max_force_N, res.energy_J))
+    st = res.stats
+    it2 = (st.get("stage2") or {}).get("iterations") or 0
+    ph = [statistics.median(p[q] for p in phases) for q in range(len(CASE_PHASES))]
+    return {"poses": poses, "status": res.status, "max_N": res.max_force_N,
+            "between_steps_N": res.max_force_between_steps_N, "energy_J": res.energy_J,
+            "lower_bound_N": st.get("lower_bound_N"), **dict(zip(CASE_PHASES, ph)),
+            "stage1_iterations": sum(x["iterations"] for x in st.get("starts", [])), "stage2_iterations": it2,
+            "stage2_s_per_iteration": ph[3] / max(it2, 1), "wall_median_s": statistics.median(walls),
+            "wall_min_s": min(walls), "wall_max_s": max(walls),
+            "peak_rss_MiB": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+            "same_every_run": len(set(runs)) == 1}
+
+
+def bench_case_scaling(repeats: int, poses=SCALING_POSES) -> None:
+    """The whole ``global`` case (nothing held, defaults) against the number of poses, every
+    phase, each size in its own process: the growth of what a user waits for, not only of the
+    solve (issue 13, section 2)."""
+    rows = []
+    for n in poses:
+        p = subprocess.run([sys.executable, str(Path(__file__).resolve()), "_case_one", str(n),
+                            "--repeats", str(repeats)], capture_output=True, text=True, cwd=ROOT, check=True)
+        r = json.loads(p.stdout.strip().splitlines()[-1])
+        rows.append([r[k] for k in CASE_SCALING_HEADER] + [r["same_every_run"]])
+        print(rows[-1], file=sys.stderr, flush=True)
+    case_scaling_table(rows, repeats)
+
+
+def case_scaling_table(rows, repeats) -> None:
+    header = CASE_SCALING_HEADER + ["same_every_run"]
+    fit = lambda key: float(np.polyfit(np.log([r[0] for r in rows]),
+                                       np.log([max(r[header.index(key)], 1e-9) for r in rows]), 1)[0])
+    keys = ["wall_median_s", *CASE_PHASES, "stage2_iterations", "stage2_s_per_iteration", "peak_rss_MiB"]
+    write_table("case_scaling", "The whole global case against the number of poses (seed spiral, none fixed)",
+                header, rows,
+                f"Each row a fresh process running the case {repeats} time(s), every default setting; times are "
+                "medians, `same_every_run` whether status, force and energy were the same in every run. The "
+                "trajectory is the seed spiral sampled at that many poses (the velocity limit per step shrinks "
+                "with the step). Fitted growth exponents (least squares on log-log, all rows): "
+                + ", ".join(f"{k} N^{fit(k):.2f}" for k in keys) + ".")
+
+
 def bench_sweep(repeats: int) -> None:
     """Sweeps on Dask against ``run --jobs`` for the same cases (benchmarks/sweep.py)."""
     sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -371,17 +449,20 @@ def bench_sweep(repeats: int) -> None:
 
 
 SUITES = {"step2": bench_step2, "table1": bench_table1, "global": bench_global, "formulations": bench_formulations,
-          "scaling": bench_scaling, "sweep": bench_sweep}
+          "scaling": bench_scaling, "case_scaling": bench_case_scaling, "sweep": bench_sweep}
 
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("suite", choices=[*SUITES, "all", "_scale_one", "_scaling_table"])
+    p.add_argument("suite", choices=[*SUITES, "all", "_scale_one", "_case_one", "_scaling_table"])
     p.add_argument("args", nargs="*", help=argparse.SUPPRESS)
     p.add_argument("--repeats", type=int, default=None, help="runs per figure (default: 11 for step2, 3 else)")
     args = p.parse_args(argv)
     if args.suite == "_scale_one":  # internal: one scaling measurement in its own process
         print(json.dumps(_scale_one(args.args[0], int(args.args[1]), args.repeats or 1)))
+        return 0
+    if args.suite == "_case_one":  # internal: one whole case in its own process
+        print(json.dumps(_case_one(int(args.args[0]), args.repeats or 1)))
         return 0
     if args.suite == "_scaling_table":  # internal: the table again from benchmarks/results/scaling.csv
         with open(OUT / "scaling.csv", newline="") as fh:
