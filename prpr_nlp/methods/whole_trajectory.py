@@ -77,10 +77,17 @@ ENERGY_EPS_J = 1e-2
 #: iterations, then Infeasible_Problem_Detected), and at 50 it said Restoration_Stalled instead.
 RESTORATION_ITER_CAP = 150
 
+#: MUMPS's workspace, in percent above its own estimate (ICNTL(14); IPOPT's default, 1000).
+#: 5000 was set first, to spare reallocations that were never measured. At 1,601 poses that
+#: workspace passes the 1 GiB up to which glibc keeps memory for reuse
+#: (:func:`~prpr_nlp.methods.threads.keep_factor_memory`), so every factorisation mapped it
+#: anew and the kernel zeroed its pages: stage 2 with nothing held, 5.5 million page faults,
+#: 8.5 s of system time, 58.0 s; with 1000, 0.03 s and 48.6 s, the same 451 iterations.
+MUMPS_MEM_PERCENT = 1000
+
 IPOPT_DEFAULTS = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-8,
                   "ipopt.mu_strategy": "adaptive", "expand": True, "ipopt.max_resto_iter": RESTORATION_ITER_CAP,
-                  # a larger first MUMPS workspace: reallocating it mid-solve cost tens of seconds
-                  "ipopt.mumps_mem_percent": 5000}
+                  "ipopt.mumps_mem_percent": MUMPS_MEM_PERCENT}
 #: Warm start: a small barrier parameter and bound push, so that IPOPT stays near the
 #: given point instead of first walking to the analytic centre and losing the basin.
 IPOPT_WARM = {"ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-5, "ipopt.warm_start_bound_push": 1e-6,
