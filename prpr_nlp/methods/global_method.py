@@ -86,6 +86,15 @@ def _check_timed(model, tr, F, rho1, scenario, margin, points):
 #: Smallest room stage 2 has above stage 1's max force (relative): see :func:`run_global`.
 CAP_ROOM = 1e-6
 
+#: How far below the cap stage 2's NLP holds ``t`` (relative). IPOPT meets ``t <= t_cap`` and
+#: the lifted statics to its tolerances, so with the cap itself the model's force at stage 2's
+#: solution came out above it by a hair (seen: 1.5e-8 N at 247.36 N, 1,601 poses, and up to
+#: 1.3e-5 N), and :func:`_within_cap` stepped back toward stage 1: on the seed 0.9999 of the
+#: way in six of eight combinations and 0.9 in two, and with 11 held under the opposite force,
+#: or nothing held at 1,601 poses, no step passed and stage 2 was lost (340 J kept for 132 J).
+#: Still above stage 1's force: the cap is at least ``CAP_ROOM`` (1e-6) over it.
+CAP_MARGIN = 1e-7
+
 #: Steps back from stage 2's solution toward stage 1's, tried in turn (see :func:`_within_cap`).
 CAP_BLENDS = (1.0, 1 - 1e-4, 1 - 1e-3, 1 - 1e-2, 0.9, 0.5)
 
@@ -339,7 +348,8 @@ def run_global(scenario, case, model, tr, F) -> Solution:
         # most (0.0004 N at 387 N): held to the cap itself, no step back from stage 2 passes, and
         # stage 2 is lost (seed: 21-31 held, 202 J instead of 113 J).
         cap = max(min(force * (1 + s.force_slack), max(force, best_start)), force * (1 + CAP_ROOM))
-        r2, _, st2 = nlp.solve(rho1, sg, stage=1, t_cap=cap, warm=True, max_iter=s.stage2_max_iter)
+        r2, _, st2 = nlp.solve(rho1, sg, stage=1, t_cap=cap * (1 - CAP_MARGIN), warm=True,
+                               max_iter=s.stage2_max_iter)
         t0 = time.perf_counter()
         along = None
         if peak1 is not None:
