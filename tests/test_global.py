@@ -454,6 +454,42 @@ def test_diverging_multipliers_are_reported_and_never_called_a_success(monkeypat
     assert not r.ok
 
 
+def _stage2_case(monkeypatch=None, fixed=("21", "31"), **patch):
+    """The seed spiral at 101 poses, 21 and 31 held: without CAP_MARGIN its stage 2 came out above
+    the cap by a hair and only a step halfway back to stage 1 passed (167.6 J instead of 121.2 J)."""
+    from prpr_nlp.methods import global_method
+    from prpr_nlp.runner import run_case
+    for name, value in patch.items():
+        monkeypatch.setattr(global_method, name, value)
+    d = spiral_dict(101) | {"cases": [{"method": "global", "fixed": list(fixed)}]}
+    d["solver"] = {"lower_bound": False}
+    sc = S.from_dict(d)
+    tr = sc.build_trajectory()
+    return run_case(sc, sc.cases[0], tr, sc.build_wrench(tr))
+
+
+def test_stage2_is_kept_whole_and_never_raises_the_path_beyond_its_allowance():
+    """Stage 2's NLP holds t below the cap by CAP_MARGIN, so its own solution passes the check
+    (no step back toward stage 1), and the force along the path stays within PATH_RISE of
+    stage 1's."""
+    from prpr_nlp.methods.global_method import PATH_RISE
+    r = _stage2_case()
+    st2 = r.stats["stage2"]
+    assert r.ok and st2["kept"] and st2["step_toward_stage2"] == 1.0, st2
+    assert r.energy_J < r.stats["stage1_energy_J"]
+    assert r.max_force_between_steps_N <= r.stats["stage1_between_N"] * (1 + PATH_RISE) + 1e-9
+
+
+def test_stage2_that_raises_the_path_too_far_is_not_kept(monkeypatch):
+    """With no rise allowed below stage 1's own path (PATH_RISE patched to -0.5), no stage-2
+    solution nor step back passes: stage 1's solution is the result, and the message says why."""
+    r = _stage2_case(monkeypatch, PATH_RISE=-0.5)
+    assert r.ok and not r.stats["stage2"]["kept"], r.stats["stage2"]
+    assert r.energy_J == pytest.approx(r.stats["stage1_energy_J"], rel=1e-12)
+    assert r.max_force_N == pytest.approx(r.stats["stage1_N"], rel=1e-12)
+    assert "along the path" in r.message
+
+
 @pytest.mark.slow
 def test_seed_lower_bound_is_below_a_known_point_of_its_relaxation():
     """Seed, 11 and 31 held: the bound was 387.31 N (gap 0) while the relaxation has a point far

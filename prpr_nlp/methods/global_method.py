@@ -95,6 +95,17 @@ CAP_ROOM = 1e-6
 #: Still above stage 1's force: the cap is at least ``CAP_ROOM`` (1e-6) over it.
 CAP_MARGIN = 1e-7
 
+#: How far stage 2 may raise the force along the whole path above stage 1's (relative), when no
+#: segment points bound it. Stage 2 minimises the energy with the force bounded at the poses only,
+#: and its optimum may sit next to a singularity between two poses: seen at 401 poses, nothing
+#: held, 4,500 N between poses for 237.9 N at them (stage 1: 405.8 N). On the seed stage 2 raises
+#: it by at most 1.1 % (31 held, 269.2 -> 272.2 N); held to the poses' 0.5 % it lost that
+#: combination's stage 2 (306.6 J kept for 144.1 J).
+PATH_RISE = 0.05
+
+#: The message's words for a stage 2 that :func:`_within_cap` or its objective turned down.
+NOT_KEPT = "not kept: infeasible, above the force cap at the poses or along the path, or no cheaper"
+
 #: Steps back from stage 2's solution toward stage 1's, tried in turn (see :func:`_within_cap`).
 CAP_BLENDS = (1.0, 1 - 1e-4, 1 - 1e-3, 1 - 1e-2, 0.9, 0.5)
 
@@ -111,8 +122,9 @@ def _within_cap(model, tr, F, rho_1, rho_2, scenario, margin: float, cap: float,
     start infeasible: IPOPT then wandered through its restoration phase for minutes.
 
     With ``along``, the largest force along the segments (:func:`segment_peaks`) must be
-    within it too: stage 2's segment points bound it where stage 1's peaks were, and
-    stage 2 can move a peak between them (seen: 266.6 N between poses for 263.8 N).
+    within it too: stage 2's segment points, if any, bound it where stage 1's peaks were, and
+    stage 2 can move a peak between them (seen: 266.6 N between poses for 263.8 N); without
+    points nothing bounds it between the poses.
     """
     for lam in CAP_BLENDS:
         r = rho_1 + lam * (rho_2 - rho_1)
@@ -326,7 +338,10 @@ def run_global(scenario, case, model, tr, F) -> Solution:
     else:
         status = "ok" if any_success else _unsuccessful(tried[-1]["ipopt"] if tried else "not run")
     peak1 = None
-    if nlp.n_segment_points:  # stage 1's force along the whole path, the reference of stage 2's below
+    if s.second_stage != "none":
+        # stage 1's force along the whole path, the reference of stage 2's below: without segment
+        # points stage 2 bounds the poses only, and its energy optimum may sit next to a singularity
+        # between them (seen: 401 poses, nothing held, 4,500 N between poses for 237.9 N at them)
         t1 = time.perf_counter()
         peak1 = stats["stage1_between_N"] = float(segment_peaks(model, tr, F, rho1, s.between_step_samples)[0].max())
         _CHECK_TIME[0] += time.perf_counter() - t1
@@ -352,9 +367,12 @@ def run_global(scenario, case, model, tr, F) -> Solution:
                                max_iter=s.stage2_max_iter)
         t0 = time.perf_counter()
         along = None
-        if peak1 is not None:
-            # the path's maximum may rise as the poses' may: by the cap's room over stage 1, and segment_tol
+        if nlp.n_segment_points:
+            # the points bound the path: its maximum may rise as the poses' may, by the cap's room
+            # over stage 1, and segment_tol
             along = peak1 * (cap / force if force > 0 else 1.0) * (1 + s.segment_tol)
+        elif peak1 is not None:
+            along = peak1 * (1 + PATH_RISE)
         r2, res2, lam = _within_cap(model, tr, F, rho1, r2, scenario, margin, cap, _points(nlp), along)
         e2 = None if res2 is None else energy(pose_table(model, tr, F, r2))
         # kept only if it improves stage 2's own objective
@@ -375,7 +393,7 @@ def run_global(scenario, case, model, tr, F) -> Solution:
                       if st2["return_status"] in BUDGET_STATUSES else
                       f"stage 2 failed ({st2['return_status']}): best feasible solution kept")
         message += (f"; stage 2 ({s.second_stage}, IPOPT {st2['return_status']} after {st2['iterations']} "
-                    f"iterations) {'kept' if keep else 'not kept: infeasible, above the force cap or no cheaper'}")
+                    f"iterations) {'kept' if keep else NOT_KEPT}")
     stats["build_s"] = sum(n.build_s for n in _BUILT)
     _BUILT.clear()
     seg_tried = (stats.get("segments") or {}).get("starts", [])
