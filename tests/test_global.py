@@ -487,7 +487,7 @@ def test_stage2_that_raises_the_path_too_far_is_not_kept(monkeypatch):
     assert r.ok and not r.stats["stage2"]["kept"], r.stats["stage2"]
     assert r.energy_J == pytest.approx(r.stats["stage1_energy_J"], rel=1e-12)
     assert r.max_force_N == pytest.approx(r.stats["stage1_N"], rel=1e-12)
-    assert "along the path" in r.message
+    assert r.stats["stage2"]["N"] is None and r.stats["stage2"]["ipopt"] == "Solve_Succeeded", r.stats["stage2"]
 
 
 @pytest.mark.slow

@@ -118,8 +118,10 @@ def _within_cap(model, tr, F, rho_1, rho_2, scenario, margin: float, cap: float,
     IPOPT meets ``t <= t_cap`` to its tolerance, and the lifted statics to theirs, so the
     model's force at its solution can exceed the cap by a hair (seen: 1.3e-5 N). ``rho_1``
     (the stage-1 solution) is within the cap, and a step back toward it removes the excess
-    at almost none of the energy saved. A cap tightened inside the NLP instead made the
-    start infeasible: IPOPT then wandered through its restoration phase for minutes.
+    at almost none of the energy saved. Stage 2's NLP holds ``t`` :data:`CAP_MARGIN` below the
+    cap, so its own solution usually passes; a cap tightened by more than the room, below
+    stage 1's force, made the start infeasible, and IPOPT wandered through its restoration
+    phase for minutes.
 
     With ``along``, the largest force along the segments (:func:`segment_peaks`) must be
     within it too: stage 2's segment points, if any, bound it where stage 1's peaks were, and
@@ -338,7 +340,7 @@ def run_global(scenario, case, model, tr, F) -> Solution:
     else:
         status = "ok" if any_success else _unsuccessful(tried[-1]["ipopt"] if tried else "not run")
     peak1 = None
-    if s.second_stage != "none":
+    if s.second_stage != "none" or nlp.n_segment_points:
         # stage 1's force along the whole path, the reference of stage 2's below: without segment
         # points stage 2 bounds the poses only, and its energy optimum may sit next to a singularity
         # between them (seen: 401 poses, nothing held, 4,500 N between poses for 237.9 N at them)
