@@ -5,7 +5,7 @@
     python benchmarks/run.py global     # method global per DOKR combination
     python benchmarks/run.py formulations  # condensed versus lifted, warm and cold starts
     python benchmarks/run.py scaling    # build/solve time and peak memory against the number of poses
-    python benchmarks/run.py case_scaling  # the whole global case (every phase) against the number of poses
+    python benchmarks/run.py case_scaling  # the whole global case (every phase) against the poses (about 15 min)
     python benchmarks/run.py all
 
 Figures are medians over repeated runs, with min and max. Results are measured on
@@ -173,6 +173,20 @@ def _global_settings() -> dict:
     return out
 
 
+CASE_SCALING_HEADER = ["poses", "status", "max_N", "between_steps_N", "energy_J", "lower_bound_N", "init_s",
+                       "build_s", "stage1_s", "stage2_s", "bound_s", "checks_s", "stage1_iterations",
+                       "stage2_iterations", "stage2_s_per_iteration", "wall_median_s", "wall_min_s", "wall_max_s",
+                       "peak_rss_MiB"]
+#: the phases of a case, from its stats, in the order of CASE_SCALING_HEADER
+CASE_PHASES = ("init_s", "build_s", "stage1_s", "stage2_s", "bound_s", "checks_s")
+
+
+def _phases(st) -> list[float]:
+    return [st.get("initialiser_s", 0.0), st.get("build_s", 0.0), st.get("stage1_solve_s", 0.0),
+            (st.get("stage2") or {}).get("solve_s", 0.0), (st.get("lower_bound") or {}).get("s", 0.0),
+            st.get("checks_s", 0.0)]
+
+
 def bench_global(repeats: int) -> None:
     """Method global per combination (``--jobs 1`` conditions: one case at a time in this
     process): every phase's time, the forces at and between the poses, the lower bound."""
@@ -196,9 +210,7 @@ def bench_global(repeats: int) -> None:
             cpus.append(time.process_time() - c0)
             res = build_case_result(case, model, tr, F, sol, sc, walls[-1])
             st = res.stats
-            phases.append([st.get("initialiser_s", 0.0), st.get("build_s", 0.0), st.get("stage1_solve_s", 0.0),
-                           st.get("stage2", {}).get("solve_s", 0.0), st.get("lower_bound", {}).get("s", 0.0),
-                           st.get("checks_s", 0.0)])
+            phases.append(_phases(st))
         st = res.stats
         med, lo, hi = _median_min_max(walls)
         ph = [statistics.median(p[q] for p in phases) for q in range(6)]
@@ -361,20 +373,6 @@ def scaling_table(rows, repeats) -> None:
                 "the printed start (step 1 is repeated passes); `global`: the DP initialiser, then one warm stage-1 "
                 "IPOPT solve from its best path. Fitted growth exponents (least squares on log-log): "
                 + "; ".join(fits) + ". " + " ".join(verdicts))
-
-
-CASE_SCALING_HEADER = ["poses", "status", "max_N", "between_steps_N", "energy_J", "lower_bound_N", "init_s",
-                       "build_s", "stage1_s", "stage2_s", "bound_s", "checks_s", "stage1_iterations",
-                       "stage2_iterations", "stage2_s_per_iteration", "wall_median_s", "wall_min_s", "wall_max_s",
-                       "peak_rss_MiB"]
-#: the phases of a case, from its stats, in the order of CASE_SCALING_HEADER
-CASE_PHASES = ("init_s", "build_s", "stage1_s", "stage2_s", "bound_s", "checks_s")
-
-
-def _phases(st) -> list[float]:
-    return [st.get("initialiser_s", 0.0), st.get("build_s", 0.0), st.get("stage1_solve_s", 0.0),
-            (st.get("stage2") or {}).get("solve_s", 0.0), (st.get("lower_bound") or {}).get("s", 0.0),
-            st.get("checks_s", 0.0)]
 
 
 def _case_one(poses: int, repeats: int) -> dict:
