@@ -3,6 +3,7 @@
 import json
 from pathlib import Path
 
+import casadi as ca
 import numpy as np
 import pytest
 
@@ -152,6 +153,33 @@ def test_segment_points_zero_is_the_poses_only_problem():
     assert not any(name.startswith("segments") for name, _ in zero.constraint_groups)
     assert two.n_segment_points == 2 * 40 + 1 and two.n_w == base.n_w
     assert two.n_g == base.n_g + 12 * two.n_segment_points  # -t <= tau_j <= t, six actuators
+
+
+@pytest.mark.parametrize("formulation", ["lifted", "condensed"])
+def test_segment_points_are_where_the_checks_look(formulation):
+    """The NLP's interior points are the model's configurations at the interpolated pose and
+    base lengths (what forces_at and max_force_between_steps evaluate), at evenly spaced and at
+    refinement points alike."""
+    from prpr_nlp.evaluation.metrics import forces_at
+    sc = S.from_dict(_short(41) | {"cases": [{"method": "global"}]})
+    tr = sc.build_trajectory()
+    F = sc.build_wrench(tr)
+    model = Model(sc.manipulator.geometry)
+    nlp = WholeTrajectoryNLP(model, ("21",), tr, F, (0.01, 0.29), 0.15, 0.002, formulation, "energy", None, 90.0,
+                             2, (np.array([3, 30]), np.array([0.25, 0.9])))
+    k = np.arange(tr.n_poses)
+    rho1 = np.column_stack([0.12 + 0.002 * k, np.full(k.size, 0.14), 0.2 - 0.03 * np.sin(k / 7)])
+    x0 = nlp.start_vector(rho1)
+    g = np.asarray(ca.Function("g", [nlp.nlp["x"], nlp.nlp["p"]], [nlp.nlp["g"]])(x0, [1, 0, 1e9])).ravel()
+    nf, nh, _ = nlp._n
+    t = x0[nf * tr.n_poses + nh]
+    tau, _ = forces_at(model, tr, F, rho1, nlp.segment_k, nlp.segment_u)  # the largest |tau_j| a point
+    at, offset = {}, 0
+    for name, n in nlp.constraint_groups:
+        at[name] = g[offset:offset + n]
+        offset += n
+    # "segments tau <= t" holds tau_j - t, six actuators a point
+    np.testing.assert_allclose(np.abs(at["segments tau <= t"] + t).reshape(-1, 6).max(axis=1), tau, rtol=1e-9)
 
 
 def test_segment_points_bound_the_force_between_poses():

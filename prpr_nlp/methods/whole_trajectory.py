@@ -207,10 +207,12 @@ class WholeTrajectoryNLP:
         if self.n_segment_points:
             k, u = self.segment_k, self.segment_u
             M = k.size
-            # rho1 (3 x N) @ Wt: the interpolated base lengths, 3 x M
-            Wt = ca.DM(ca.Sparsity.triplet(N, M, np.concatenate([k, k + 1]).tolist(),
-                                           np.concatenate([np.arange(M), np.arange(M)]).tolist()),
-                       np.concatenate([1 - u, u]))
+            # rho1 (3 x N) @ Wt: the interpolated base lengths, 3 x M. DM.triplet puts each value
+            # at its own (row, column); DM(Sparsity.triplet(...), values) takes the values in the
+            # sparsity's column-major order instead, and put 1 - u and u at other points' entries
+            # (right only where every u is 1/2: one point a segment, no refinement)
+            Wt = ca.DM.triplet(np.concatenate([k, k + 1]).tolist(), np.tile(np.arange(M), 2).tolist(),
+                               ca.DM(np.concatenate([1 - u, u])), N, M)
             lerp = lambda A: along_segments(A, k, u)
             seg_fn = pose_function(model, False).map(M)
             _, tau_s, _, _ = seg_fn(ca.mtimes(rho1, Wt), ca.DM(lerp(tr.P).T),
