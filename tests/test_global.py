@@ -151,15 +151,22 @@ def test_segment_points_zero_is_the_poses_only_problem():
                              (np.array([3]), np.array([0.25])))
     assert zero.constraint_groups == base.constraint_groups and zero.n_w == base.n_w
     assert not any(name.startswith("segments") for name, _ in zero.constraint_groups)
-    assert two.n_segment_points == 2 * 40 + 1 and two.n_w == base.n_w
-    assert two.n_g == base.n_g + 12 * two.n_segment_points  # -t <= tau_j <= t, six actuators
+    M = two.n_segment_points
+    assert M == 2 * 40 + 1
+    # lifted: the points' tau2 are variables, with J2^T tau2 = F there; -t <= tau_j <= t, six actuators
+    assert two.n_w == base.n_w + 3 * M and two.n_g == base.n_g + 3 * M + 12 * M
+    cond = WholeTrajectoryNLP(model, (), tr, F, (0.01, 0.29), 0.15, 0.002, "condensed", "energy", None, 90.0, 2,
+                              (np.array([3]), np.array([0.25])))
+    cond0 = WholeTrajectoryNLP(model, (), tr, F, (0.01, 0.29), 0.15, 0.002, "condensed", "energy")
+    assert cond.n_w == cond0.n_w and cond.n_g == cond0.n_g + 12 * M  # condensed: tau2 = adj(J2^T) F / det
+    assert "segments J2^T tau2 = F (Eq. 2)" in dict(two.constraint_groups)
 
 
 @pytest.mark.parametrize("formulation", ["lifted", "condensed"])
 def test_segment_points_are_where_the_checks_look(formulation):
     """The NLP's interior points are the model's configurations at the interpolated pose and
     base lengths (what forces_at and max_force_between_steps evaluate), at evenly spaced and at
-    refinement points alike."""
+    refinement points alike; the start meets the points' statics (lifted)."""
     from prpr_nlp.evaluation.metrics import forces_at
     sc = S.from_dict(_short(41) | {"cases": [{"method": "global"}]})
     tr = sc.build_trajectory()
@@ -180,6 +187,8 @@ def test_segment_points_are_where_the_checks_look(formulation):
         offset += n
     # "segments tau <= t" holds tau_j - t, six actuators a point
     np.testing.assert_allclose(np.abs(at["segments tau <= t"] + t).reshape(-1, 6).max(axis=1), tau, rtol=1e-9)
+    if formulation == "lifted":
+        assert np.abs(at["segments J2^T tau2 = F (Eq. 2)"]).max() < 1e-9
 
 
 def test_segment_points_bound_the_force_between_poses():

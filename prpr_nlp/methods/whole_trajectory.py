@@ -6,27 +6,28 @@ writes it out line by line and ``docs/tutorial.ipynb`` builds the same problem i
 Here ``k`` is the pose index, ``k = 0 .. N-1``; the unit vector along z of the paper's
 Eq. (1) is written ``e_z``.
 
-Decision vector ``w = [vec(X); h; t; vec(T2)]``, for a combination with free base joints
-``Fr`` and held ``H``:
+Decision vector ``w = [vec(X); h; t; vec(T2); vec(T2s)]``, for a combination with free base
+joints ``Fr`` and held ``H``:
 
 * ``X``  (|Fr| x N): the free base lengths ``rho_i1(k)`` at every pose;
 * ``h``  (|H|):      the held base lengths, one per held actuator, shared by every pose;
 * ``t``:             the epigraph variable of the max-force objective;
-* ``T2`` (3 x N):    the distal forces ``tau_i2(k)``, lifted formulation only.
+* ``T2`` (3 x N):    the distal forces ``tau_i2(k)``, lifted formulation only;
+* ``T2s`` (3 x M):   the distal forces at the ``M`` segment points, lifted only.
 
 Parameters ``p = [s, stage, t_cap]``.
 
-Stage 1 minimises ``t`` subject to ``-t <= tau_j(k) <= t`` (six actuators, every pose;
-with ``segment_points``, also at interior points of the straight segments between
-poses, condensed), the strokes, the velocity limits as finite differences between
-consecutive poses, ``s det(J2(k)) >= margin`` at every pose, the leg-swing limit
-``d_i(k).d_i(k+1) >= cos(max swing) rho_i2(k) rho_i2(k+1)`` and, when lifted,
-``J2^T(k) tau2(k) = F(k)``. The sign ``s`` is a parameter, fixed for a solve: the caller
-(:mod:`prpr_nlp.methods.global_method`) passes the sign of each start; only the dynamic
-programme tries both. Stage 2 keeps ``t <= t_cap`` and minimises a smoothed surrogate of
-the energy, ``sum sqrt(w^2 + eps^2) - eps`` with ``w`` the work of each actuator over each
-step and ``eps = ENERGY_EPS_J`` (0.01 J per term; below the exact energy by at most
-``6 (N-1) eps``), or ``sum tau^T tau / N``.
+Stage 1 minimises ``t`` subject to ``-t <= tau_j(k) <= t`` (six actuators, every pose; with
+``segment_points``, also at interior points of the straight segments between poses, whose
+``tau2`` are variables ``T2s`` too when lifted), the strokes, the velocity limits as finite
+differences between consecutive poses, ``s det(J2(k)) >= margin`` at every pose, the
+leg-swing limit ``d_i(k).d_i(k+1) >= cos(max swing) rho_i2(k) rho_i2(k+1)`` and, when lifted,
+``J2^T(k) tau2(k) = F(k)`` (and at the segment points). The sign ``s`` is a parameter, fixed
+for a solve: the caller (:mod:`prpr_nlp.methods.global_method`) passes the sign of each
+start; only the dynamic programme tries both. Stage 2 keeps ``t <= t_cap`` and minimises a
+smoothed surrogate of the energy, ``sum sqrt(w^2 + eps^2) - eps`` with ``w`` the work of
+each actuator over each step and ``eps = ENERGY_EPS_J`` (0.01 J per term; below the exact
+energy by at most ``6 (N-1) eps``), or ``sum tau^T tau / N``.
 
 The per-pose kinematics and statics come from :meth:`Model.expressions`, wrapped
 in a CasADi function and ``map``-ped over the poses: one symbolic pose, N calls.
@@ -153,7 +154,7 @@ class _Constraints:
 class WholeTrajectoryNLP:
     """The NLP of one DOKR combination over one trajectory, built once, solved from many starts.
 
-    The decision vector is ``w = [vec(X); h; t; vec(T2)]`` (``T2`` when lifted); the
+    The decision vector is ``w = [vec(X); h; t; vec(T2); vec(T2s)]`` (``T2`` and ``T2s`` when lifted); the
     parameters are ``[s, stage, t_cap]``.
     """
 
@@ -174,21 +175,26 @@ class WholeTrajectoryNLP:
         rows = [X[self.free.index(i), :] if i in self.free else ca.repmat(h[self.held.index(i)], 1, N)
                 for i in range(3)]
         rho1 = ca.vertcat(*rows)  # 3 x N: the held rows repeat the shared variables
-        fn = pose_function(model, self.lifted).map(N)
-        args = [rho1, ca.DM(tr.P.T), ca.DM(tr.phi[None, :]), ca.DM(self.F.T)]
         c = _Constraints()
         blocks = [ca.vec(X), h, t]
         lbw = [np.full(nf * N, lo), np.full(nh, lo), [0.0]]  # strokes of the base joints (Eq. 8) as bounds
         ubw = [np.full(nf * N, hi), np.full(nh, hi), [np.inf]]
-        if self.lifted:
-            T2 = ca.MX.sym("T2", 3, N)
-            rho2, tau, det, d, residual = fn(*args, T2)
-            c.add("statics J2^T tau2 = F (Eq. 2)", residual, 0, 0)
-            blocks.append(ca.vec(T2))
-            lbw.append(np.full(3 * N, -np.inf))
-            ubw.append(np.full(3 * N, np.inf))
-        else:
-            rho2, tau, det, d = fn(*args)
+
+        def statics(rho1_, P, phi, F_, name, where):
+            """(rho2, tau, det, d) at the configurations given column by column; lifted, the
+            distal forces are new variables (``name``) with ``J2^T tau2 = F`` there (Eq. 2)."""
+            fn = pose_function(model, self.lifted).map(P.shape[1])
+            if not self.lifted:
+                return fn(rho1_, P, phi, F_)
+            T = ca.MX.sym(name, 3, P.shape[1])
+            *out, residual = fn(rho1_, P, phi, F_, T)
+            c.add(f"{where}J2^T tau2 = F (Eq. 2)", residual, 0, 0)
+            blocks.append(ca.vec(T))
+            lbw.append(np.full(T.numel(), -np.inf))
+            ubw.append(np.full(T.numel(), np.inf))
+            return out
+
+        rho2, tau, det, d = statics(rho1, ca.DM(tr.P.T), ca.DM(tr.phi[None, :]), ca.DM(self.F.T), "T2", "statics ")
         c.add("epigraph tau <= t", ca.vec(tau) - t, -np.inf, 0)
         c.add("epigraph -tau <= t", ca.vec(-tau) - t, -np.inf, 0)
         c.add("distal strokes (Eq. 8)", rho2, lo, hi)
@@ -201,7 +207,7 @@ class WholeTrajectoryNLP:
         c.add("singularity s det(J2) >= margin", sign * det - margin, 0, np.inf)
         # Between poses: the statics at interior points of the straight segments (pose,
         # wrench and base lengths interpolated, as results.max_force_between_steps does),
-        # through the same pose function, condensed (tau2 = adj(J2^T) F / det).
+        # through the same pose function, lifted or condensed as at the poses.
         self.segment_k, self.segment_u = segment_grid(N, segment_points, extra_points)
         self.n_segment_points = int(self.segment_k.size)
         if self.n_segment_points:
@@ -214,9 +220,11 @@ class WholeTrajectoryNLP:
             Wt = ca.DM.triplet(np.concatenate([k, k + 1]).tolist(), np.tile(np.arange(M), 2).tolist(),
                                ca.DM(np.concatenate([1 - u, u])), N, M)
             lerp = lambda A: along_segments(A, k, u)
-            seg_fn = pose_function(model, False).map(M)
-            _, tau_s, _, _ = seg_fn(ca.mtimes(rho1, Wt), ca.DM(lerp(tr.P).T),
-                                        ca.DM(lerp(tr.phi[:, None]).T), ca.DM(lerp(self.F).T))
+            # lifted, the points' distal forces are variables too, as at the poses: the condensed
+            # adj(J2^T) F / det made IPOPT's steps huge next to a small det (seen: seed, 21 held,
+            # from the segment-aware DP path, steps of 1e5, 114 iterations in 91 s)
+            _, tau_s, _, _ = statics(ca.mtimes(rho1, Wt), ca.DM(lerp(tr.P).T), ca.DM(lerp(tr.phi[:, None]).T),
+                                     ca.DM(lerp(self.F).T), "T2s", "segments ")
             c.add("segments tau <= t", ca.vec(tau_s) - t, -np.inf, 0)
             c.add("segments -tau <= t", ca.vec(-tau_s) - t, -np.inf, 0)
             # no s det(J2) >= margin here: the DP's paths keep the margin at the poses only, and a
@@ -290,12 +298,14 @@ class WholeTrajectoryNLP:
 
     def start_vector(self, rho1) -> np.ndarray:
         """The decision vector at base lengths ``rho1`` (N, 3): ``X`` and ``h`` from ``rho1``,
-        ``t`` the largest ``|tau|`` and, when lifted, ``T2`` from the model."""
+        ``t`` the largest ``|tau|`` and, when lifted, ``T2`` (and ``T2s`` at the segment points)
+        from the model."""
         nf, nh, N = self._n
         rho1 = np.asarray(rho1, float)
         ev = self.model.evaluate(self.tr.P, self.tr.phi, rho1, self.F)
         tau = np.hstack([ev["tau1"], ev["tau2"]])
         t = np.abs(tau).max()
+        es = None
         if self.n_segment_points:  # t covers the interior points too: the start meets the epigraph
             k, u = self.segment_k, self.segment_u
             lerp = lambda A: along_segments(A, k, u)
@@ -304,6 +314,8 @@ class WholeTrajectoryNLP:
         parts = [rho1[:, self.free].T.ravel(order="F"), rho1[0, self.held], [t]]
         if self.lifted:
             parts.append(ev["tau2"].ravel())
+            if es is not None:
+                parts.append(es["tau2"].ravel())
         return np.concatenate(parts)
 
     def rho1_of(self, w) -> np.ndarray:
