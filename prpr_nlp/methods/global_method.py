@@ -182,8 +182,12 @@ def _points(nlp):
     return nlp.segment_k, nlp.segment_u
 
 
-#: Evenly spaced points added, besides its peak, on a segment the refinement picks.
-REFINE_DENSE = 0
+#: Evenly spaced points added, besides its peak, on a segment the refinement picks: stage 1
+#: moves a peak along its segment once a point pins it. Seed, one point a segment, two passes
+#: (docs/whole_trajectory_evidence.md, section 11): with 31 held the path stayed 2.4 % above
+#: ``t`` with the peak alone, 0.11 % with 3 more points; every combination within 0.21 %.
+#: (0 was chosen when the points' interpolation was wrong away from u = 1/2.)
+REFINE_DENSE = 3
 
 
 def _refine(scenario, case, model, tr, F, nlp, force, label, rho1, sg, stats):
@@ -203,9 +207,8 @@ def _refine(scenario, case, model, tr, F, nlp, force, label, rho1, sg, stats):
         passes.append(entry)
         if not bad.size:
             break
-        # the peak, and REFINE_DENSE evenly spaced points on the same segment (stage 2 can move a
-        # peak along its segment). 0: with 7, on the seed none fixed, the next local optimum was
-        # 291.0 N instead of 263.8 N (docs/whole_trajectory_evidence.md)
+        # the peak, and REFINE_DENSE evenly spaced points on the same segment (a solve can move a
+        # peak along its segment)
         dense = np.arange(1, REFINE_DENSE + 1) / (REFINE_DENSE + 1)
         extra = (np.concatenate([extra[0], bad, np.repeat(bad, dense.size)]),
                  np.concatenate([extra[1], u[bad], np.tile(dense, bad.size)]))

@@ -1,0 +1,64 @@
+# The seed case study (configs/spiral.yaml) with the forces bounded along the whole path, not
+# only at the poses: one interior point a segment in the epigraph of method global, and two
+# passes of refinement at the segments' peaks (docs/formulation.md, "Segment points";
+# docs/whole_trajectory_evidence.md, section 11). The paper's problem is configs/spiral.yaml.
+name: spiral_path
+
+manipulator:
+  base_side_m: 0.3              # O_iO_j
+  platform_side_m: 0.05         # B_iB_j
+  leg_angles_deg: [90, 210, 330]  # polar angles of O_1, O_2, O_3 (and of B_i at phi = 0)
+  stroke_m: [0.01, 0.29]        # [min, max] of every prismatic joint, base and distal (Eq. 8)
+  max_speed_m_s: 0.15           # |drho/dt| of every prismatic joint (Eq. 9)
+
+trajectory:
+  kind: spiral                  # Eq. (10): r = a exp(beta cot psi) about center_m
+  center_m: [-0.05, 0.0]
+  a_m: 0.03
+  psi_deg: 75
+  beta_start_deg: 0
+  beta_end_deg: 360
+  poses: 801                    # beta_k = k pi / 400
+  speed_m_s: 0.005              # constant speed along the exact arc length
+  phi_deg: 30                   # platform orientation, held constant
+
+wrench:
+  kind: tangential              # Eq. (11): force along the motion, constant moment
+  force_N: 100
+  force_sign: 1                 # -1 reverses the force and keeps the moment (Section 5.2)
+  moment_Nm: 10
+
+cases:
+  - method: global              # the whole-trajectory NLP, for the eight combinations
+    fixed: all-combinations
+
+solver:
+  seed: 0                       # seeds every multistart
+  between_step_samples: 16      # samples of the segment between two poses
+  step2: newton                 # PPMP step 2: projected Newton (fast) or ipopt (reference)
+  newton_iterations: 40
+  trust_radius_m: 0.002
+  multistart_points: 64         # step 1: Latin hypercube points, besides corners, centre and [16]'s start
+  local_searches: 4             # compass searches from the best starts
+  local_evaluations: 120        # passes per compass search
+  initial_pose_grid: 5          # ppmp-initial-pose: 5 x 5 x 5 local solves at pose 0
+  threads: 0                    # passes evaluated in parallel (0: every core)
+  singularity_guard: false      # default of the cases' singularity_guard
+  guard_margin: 0.002           # |det(J2)| kept above this when guarded, and by global
+  formulation: lifted           # global: tau2 variables with J2^T tau2 = F (or condensed: tau2 = J2^-T F)
+  dp_grid_m: 0.014              # global: cell of the dynamic-programming initialiser
+  dp_start_grids_m: []          # global: further DP grids, the best path of each refined too
+  global_refine: 2              # global: best starts refined by IPOPT
+  global_ppmp_step1: false      # global: also start from the PPMP's step 1 (slower)
+  ipopt_max_iter: 500           # global: IPOPT budget per stage-1 solve
+  ipopt_max_wall_s: 600         # global: wall-time safety net per IPOPT solve (binding, it makes
+                                #   results depend on the machine's speed; the iteration budgets do not)
+  second_stage: energy          # global: then minimise energy (or tau2, or none)
+  force_slack: 0.005            # global stage 2 keeps the max force within 0.5 % of stage 1
+  stage2_max_iter: 1000         # global: IPOPT budget of stage 2
+  segment_points: 1             # global: interior points per segment where |tau| <= t too (0: at the poses
+                                #   only, the paper's problem; docs/whole_trajectory_evidence.md)
+  segment_refine: 2             # global: passes adding a point at each segment's peak above t (with points)
+  segment_tol: 0.002            # global: the relative excess a segment may have before it is refined
+  lower_bound: true             # global: the problem without coupling between poses, in the stats
+  bound_grid_m: 0.002           # global: its fine grid of the held lengths, around the DP grid's best points
