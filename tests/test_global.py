@@ -162,6 +162,15 @@ def test_segment_points_zero_is_the_poses_only_problem():
     assert "segments J2^T tau2 = F (Eq. 2)" in dict(two.constraint_groups)
 
 
+def test_segment_grid_keeps_each_point_once():
+    """A refinement's points that are there already (an even point, a segment refined again) are
+    not added twice: the same rows twice would be degenerate constraints."""
+    from prpr_nlp.methods.whole_trajectory import segment_grid
+    k, u = segment_grid(5, 1, (np.array([2, 2, 2, 2, 3, 2]), np.array([0.7, 0.25, 0.5, 0.75, 0.5, 0.7])))
+    assert list(zip(k.tolist(), u.tolist())) == [(0, 0.5), (1, 0.5), (2, 0.5), (3, 0.5), (2, 0.7), (2, 0.25),
+                                                 (2, 0.75)]
+
+
 @pytest.mark.parametrize("formulation", ["lifted", "condensed"])
 def test_segment_points_are_where_the_checks_look(formulation):
     """The NLP's interior points are the model's configurations at the interpolated pose and
@@ -548,3 +557,15 @@ def test_seed_lower_bound_is_below_a_known_point_of_its_relaxation():
     assert res.ok, res.status
     assert res.stats["lower_bound_N"] <= point
     assert res.stats["gap"] > 0.04
+
+
+def test_table1_says_when_global_bounds_the_whole_path(tmp_path):
+    """With segment points, Table 1's global column is not the paper's (poses-only) problem: the
+    report says so; without them it does not."""
+    import prpr_nlp
+    for points in (0, 1):
+        d = _short(41) | {"cases": [{"method": "global", "fixed": ["11", "21", "31"]}]}
+        d["solver"] = dict(d.get("solver", {}), segment_points=points, lower_bound=False)
+        prpr_nlp.run(S.from_dict(d), out=tmp_path / str(points))
+        said = "bounds the forces along the whole path" in (tmp_path / str(points) / "table1.md").read_text()
+        assert said == bool(points)

@@ -183,11 +183,11 @@ SOLVER_KEYS = {
     # global: interior points per segment between poses where |tau| <= t too (0: at the poses only,
     # the paper's problem), and passes of mesh refinement adding a point at the peak of every
     # segment whose between-pose force exceeds t by more than segment_tol (only with segment_points
-    # >= 1). segment_points default 0 (the paper's problem); with 1, started from the DP that charges
-    # the interior points too, the seed's none fixed is bounded along the whole path at 249.9 N (poses
-    # only: 264.1 N between poses) for 247.4 N at the poses. segment_refine default 0, by measurement:
-    # from that start a pass at the peaks ran out of its 500 iterations (100 s) and was discarded
-    # (docs/whole_trajectory_evidence.md)
+    # >= 1). segment_points default 0 (the paper's problem); with 1 and segment_refine 2
+    # (configs/spiral_path.yaml), every combination of the seed is bounded along the whole path within
+    # 0.21 % of its force at the poses (none fixed: 250.35 N along the path, 249.83 N at the poses;
+    # poses only: 264.1 N between poses), at 2.4 times the time (docs/whole_trajectory_evidence.md,
+    # section 11)
     "segment_points": (number(integer=True, nonneg=True, hi=50), 0),
     "segment_refine": (number(integer=True, nonneg=True, hi=20), 0),
     "segment_tol": (number(nonneg=True, hi=1.0), 0.002),

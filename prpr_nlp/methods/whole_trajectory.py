@@ -122,13 +122,20 @@ def verdict(stats: dict) -> str:
 def segment_grid(n_poses: int, points: int, extra=None):
     """Interior points of the segments between poses: ``(k, u)``, segment ``k`` (pose k to
     k+1) at fraction ``u``: ``points`` evenly spaced on every segment, ``u = j/(points+1)``,
-    then the ``extra`` ``(k, u)`` pairs of a mesh refinement."""
+    then the ``extra`` ``(k, u)`` pairs of a mesh refinement that are not there already
+    (``u`` compared to 1e-9)."""
     u = np.arange(1, points + 1) / (points + 1)
     k = np.repeat(np.arange(n_poses - 1), u.size)
     u = np.tile(u, n_poses - 1)
     if extra is not None and len(extra[0]):
         k = np.concatenate([k, np.asarray(extra[0], int)])
         u = np.concatenate([u, np.asarray(extra[1], float)])
+        # a point given twice (a refinement's even points on an even point, a segment refined
+        # again) would add the same rows twice: degenerate constraints where they are active.
+        # The first of each is kept, in order
+        _, first = np.unique(np.column_stack([k, np.round(u * 1e9)]), axis=0, return_index=True)
+        keep = np.sort(first)
+        k, u = k[keep], u[keep]
     return k.astype(int), u.astype(float)
 
 
@@ -316,7 +323,9 @@ class WholeTrajectoryNLP:
             parts.append(ev["tau2"].ravel())
             if es is not None:
                 parts.append(es["tau2"].ravel())
-        return np.concatenate(parts)
+        x0 = np.concatenate(parts)
+        assert x0.size == self.n_w, "start_vector and the decision vector's blocks disagree"
+        return x0
 
     def rho1_of(self, w) -> np.ndarray:
         nf, nh, N = self._n

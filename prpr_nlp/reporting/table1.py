@@ -80,6 +80,10 @@ def table1_markdown(summary: dict) -> str:
              "summary.json.", "",
              *([f"**This scenario is not the paper's case study** (it differs in {differs}): the paper's "
                 "columns are printed for reference and do not compare with the others.", ""] if differs else []),
+             *([f"Method `global` here bounds the forces along the whole path (`solver.segment_points: "
+                f"{points}`), not only at the poses as the paper's problem does: its force at the poses may be "
+                "above the poses-only optimum's, its between-steps force is what it bounds.", ""]
+               if has_global and (points := summary["scenario"].get("solver", {}).get("segment_points", 0)) else []),
              "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for label, fixed, start, pN, pred, pJ in TABLE1:
         row = [label, "Not applicable" if start is None else ", ".join(f"{x:.3f}" for x in start),
