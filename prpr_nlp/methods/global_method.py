@@ -183,9 +183,9 @@ def _points(nlp):
 
 
 #: Evenly spaced points added, besides its peak, on a segment the refinement picks: stage 1
-#: moves a peak along its segment once a point pins it. Seed, one point a segment, two passes
-#: (docs/whole_trajectory_evidence.md, section 11): with 31 held the path stayed 2.4 % above
-#: ``t`` with the peak alone, 0.11 % with 3 more points; every combination within 0.21 %.
+#: moves a peak along its segment once a point pins it. Seed, 31 held, one point a segment, four
+#: passes (docs/whole_trajectory_evidence.md, section 11): the path 0.19 % above ``t`` with the
+#: peak alone, 0.01 % with these points; with them every combination within 0.21 %.
 #: (0 was chosen when the points' interpolation was wrong: once any point's u is not 1/2, other
 #: points' weights were wrong too.) A point already there is not added twice (``segment_grid``).
 REFINE_DENSE = 3
