@@ -279,6 +279,10 @@ def test_segments_and_refinement_bound_the_whole_path():
     (r,) = _global_cases(d, [("31",)])
     st = r.stats
     assert r.status == "ok" and st["segments"]["kept"] and len(st["segment_refine"]) >= 1
+    # the kept NLP's sizes: lifted, 3 tau2 variables, 3 equalities and 12 epigraph rows a point
+    M = st["segment_points"]
+    assert st["segments"]["n_variables"] == st["n_variables"] + 3 * M
+    assert st["segments"]["n_constraints"] == st["n_constraints"] + 15 * M
     starts = st["segments"]["starts"]
     assert any(x["start"].startswith("dp-segments") for x in starts)
     # never worse than the best start it was given, measured as its t is (poses and points)

@@ -337,6 +337,8 @@ def run_global(scenario, case, model, tr, F) -> Solution:
         seg = _segments(scenario, case, model, tr, F, segment_starts, (force, label, rho1, sg), candidates, stats)
         if seg is not None:
             nlp, force, label, rho1, sg, best_start = seg
+            # the sizes of the NLP kept, with its points (n_variables and n_constraints: the poses')
+            stats["segments"].update(n_variables=nlp.n_w, n_constraints=nlp.n_g)
     kept = next((i for i, x in enumerate(tried) if f"ipopt[{x['start']}]" == label), None)
     if kept is not None and not solved[kept]:
         # the kept solution is the last iterate of a solve IPOPT did not finish: say so, even if another converged
