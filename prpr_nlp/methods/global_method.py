@@ -194,8 +194,9 @@ REFINE_DENSE = 3
 def _refine(scenario, case, model, tr, F, nlp, force, label, rho1, sg, stats):
     """Mesh refinement: while some segment's between-pose force (as
     :func:`~prpr_nlp.results.max_force_between_steps` finds it) exceeds ``t`` by more
-    than ``segment_tol``, add a point at the peak of each such segment and solve again,
-    warm, from the last solution. Returns the last NLP and its verified solution."""
+    than ``segment_tol``, add a point at the peak of each such segment (and
+    :data:`REFINE_DENSE` evenly spaced ones) and solve again, warm, from the last solution.
+    Returns the last NLP and its verified solution."""
     s = GlobalSettings.of(scenario)
     margin = s.guard_margin
     passes, extra = [], (np.zeros(0, int), np.zeros(0))
