@@ -130,8 +130,28 @@ def run_cases(scenario, cases, tr, F, jobs: int, on_result) -> None:
                     res = worker_died(scenario, cases[j], tr, F)
                 on_result(j, res)
     except BaseException:
-        for proc in list(getattr(pool, "_processes", {}).values()):
-            proc.terminate()
-        pool.shutdown(wait=False, cancel_futures=True)
+        _stop_pool(pool)
         raise
     pool.shutdown()
+
+
+#: Seconds an interrupted run waits for the pool's manager thread to release the pool.
+POOL_RELEASE_S = 10.0
+
+
+def _stop_pool(pool: ProcessPoolExecutor) -> None:
+    """Stop an interrupted pool now: its workers terminated, its pending cases cancelled.
+
+    Why wait for the manager thread: it closes the pool's wake-up pipe, and at exit
+    ``concurrent.futures`` writes to that pipe without the lock the closing holds
+    (CPython 3.11); a run interrupted early (the pool just started) then ended with
+    ``OSError: Bad file descriptor`` and a traceback after its 130. Once the thread has
+    ended, the pipe is marked closed and the exit hook leaves it alone. Terminated workers
+    release it at once; the bound only keeps a stuck pool from holding the exit.
+    """
+    manager = getattr(pool, "_executor_manager_thread", None)
+    for proc in list((getattr(pool, "_processes", None) or {}).values()):
+        proc.terminate()
+    pool.shutdown(wait=False, cancel_futures=True)
+    if manager is not None:
+        manager.join(POOL_RELEASE_S)

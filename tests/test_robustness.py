@@ -271,3 +271,30 @@ def test_a_parallel_run_returns_every_case_in_the_scenarios_order():
     assert [c.method for c in parallel] == ["ppmp", "evaluate", "ppmp", "global"]
     for a, b in zip(parallel, serial):
         assert (a.case, a.status, a.max_force_N, a.energy_J) == (b.case, b.status, b.max_force_N, b.energy_J)
+
+
+def test_an_interrupted_parallel_run_releases_its_pool_before_it_raises():
+    """The pool's manager thread has ended when the interruption leaves ``run_cases``: at exit
+    ``concurrent.futures`` writes to the pipe that thread closes, without the lock, and a run
+    stopped just after its pool started once printed ``OSError: Bad file descriptor`` after its 130."""
+    from concurrent.futures.process import _ExecutorManagerThread
+    import threading
+
+    import prpr_nlp
+    from prpr_nlp.runner import run_cases
+
+    d = spiral_dict(41)
+    d["cases"] = [{"id": f"e{k}", "method": "evaluate", "fixed": ["11", "21", "31"],
+                   "initial_rho1_m": [0.29, 0.29, 0.29]} for k in range(4)]
+    sc = prpr_nlp.load_scenario(d)
+    tr = sc.build_trajectory()
+    seen = []
+
+    def stop(j, res):
+        seen.append(j)
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        run_cases(sc, sc.cases, tr, sc.build_wrench(tr), 2, stop)
+    assert len(seen) == 1
+    assert not [t for t in threading.enumerate() if isinstance(t, _ExecutorManagerThread) and t.is_alive()]
