@@ -573,3 +573,31 @@ def test_table1_says_when_global_bounds_the_whole_path(tmp_path):
         prpr_nlp.run(S.from_dict(d), out=tmp_path / str(points))
         said = "bounds the forces along the whole path" in (tmp_path / str(points) / "table1.md").read_text()
         assert said == bool(points)
+
+
+def test_stage2_starts_from_the_cheapest_verified_candidate_within_its_cap():
+    """tests/scenarios/figure_eight.yaml: the wrench sets the largest force, the same in every
+    combination, and stage 1's optimum is not the cheapest path at it. Stage 2 starts from the
+    cheapest verified candidate within its cap, and its result is never dearer than that start:
+    every combination ok, and freeing a joint never costs energy (a path that holds a length is
+    one that leaves it free). Before, nothing held ran out of stage 2's iterations, 21-31 held
+    ended Infeasible_Problem_Detected at 218.6 J, and 11 held cost 82.2 J against 11-31's 78.8 J."""
+    import prpr_nlp
+    from prpr_nlp.methods.settings import GlobalSettings
+
+    sc = prpr_nlp.load_scenario(Path(__file__).parent / "scenarios" / "figure_eight.yaml",
+                                solver={"lower_bound": False})
+    res = {frozenset(case.fixed): r for case, r in zip(sc.cases, prpr_nlp.run(sc, jobs=2))}
+    assert len(res) == 8
+    force = res[frozenset()].max_force_N
+    for held, r in res.items():
+        st2 = r.stats["stage2"]
+        assert r.ok, (sorted(held), r.status)
+        assert r.max_force_N <= r.stats["stage1_N"] * (1 + GlobalSettings.of(sc).force_slack) + 1e-9
+        assert r.max_force_N == pytest.approx(force, rel=1e-5)
+        assert r.energy_J <= st2["start_energy_J"] * (1 + 1e-12) <= r.stats["stage1_energy_J"] * (1 + 1e-12)
+        for more, q in res.items():
+            if held < more:
+                assert r.energy_J <= q.energy_J, (sorted(held), r.energy_J, sorted(more), q.energy_J)
+    # stage 1's optimum was not the cheapest start in at least one combination (else this tests nothing)
+    assert any(r.stats["stage2"]["start"] != r.stats["stage1_from"] for r in res.values())

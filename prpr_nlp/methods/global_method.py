@@ -142,6 +142,41 @@ def _within_cap(model, tr, F, rho_1, rho_2, scenario, margin: float, cap: float,
     return None, None, None
 
 
+def _stage2_start(model, tr, F, scenario, margin, nlp, cap, along, candidates, best, kind):
+    """Stage 2's start: ``(label, rho1, sign, objective)`` of the verified candidate of least stage-2
+    objective among those stage 2 could itself return: every check passed at the NLP's points,
+    the force within the cap NLP holds (``cap (1 - CAP_MARGIN)``) and, with ``along``, the force
+    along the path within it. ``best`` ``(label, rho1, sign)`` is stage 1's optimum, which
+    qualifies; another candidate replaces it only if strictly cheaper.
+
+    Why: stage 2 minimises a nonconvex objective from one start, and a start at the min-max
+    optimum can be the dearest of several equal optima. Seen on a figure-eight (200 waypoints,
+    the seed's manipulator and wrench): every combination at 281.69 N, set by the wrench; with
+    nothing held stage 1's optimum (the DP path) cost 544.9 J, stage 2 from it ended above the
+    path's bound and was not kept, while another verified candidate at the same force cost 145.0 J
+    (and any path with held lengths is one with nothing held: 11 and 31 held reached 81.2 J)."""
+    label, rho1, sg = best
+    chosen = (label, rho1, sg, _stage2_objective(model, tr, F, rho1, kind))
+    seen = [rho1]
+    for force, lab, r, sg_c in sorted(candidates, key=lambda c: c[0]):
+        if force > cap * (1 - CAP_MARGIN):
+            break  # sorted: the rest are above the cap too
+        if any(r is q or np.array_equal(r, q) for q in seen):
+            continue
+        seen.append(r)
+        obj = _stage2_objective(model, tr, F, r, kind)
+        if obj >= chosen[3]:
+            continue
+        res = _check_timed(model, tr, F, r, scenario, margin, _points(nlp))
+        if res is None or res[0] > cap * (1 - CAP_MARGIN):
+            continue
+        if along is not None and float(segment_peaks(model, tr, F, r, GlobalSettings.of(scenario)
+                                                     .between_step_samples)[0].max()) > along:
+            continue
+        chosen = (lab, r, res[1], obj)
+    return chosen
+
+
 #: IPOPT verdicts that mean a budget ran out rather than a failure of the problem.
 BUDGET_STATUSES = ("Maximum_Iterations_Exceeded", "Maximum_WallTime_Exceeded", "Maximum_CpuTime_Exceeded",
                    "Restoration_Stalled")  # whole_trajectory.RESTORATION_ITER_CAP: a budget of ours
@@ -372,9 +407,6 @@ def run_global(scenario, case, model, tr, F) -> Solution:
         # most (0.0004 N at 387 N): held to the cap itself, no step back from stage 2 passes, and
         # stage 2 is lost (seed: 21-31 held, 202 J instead of 113 J).
         cap = max(min(force * (1 + s.force_slack), max(force, best_start)), force * (1 + CAP_ROOM))
-        r2, _, st2 = nlp.solve(rho1, sg, stage=1, t_cap=cap * (1 - CAP_MARGIN), warm=True,
-                               max_iter=s.stage2_max_iter)
-        t0 = time.perf_counter()
         along = None
         if nlp.n_segment_points:
             # the points bound the path: its maximum may rise as the poses' may, by the cap's room
@@ -382,27 +414,36 @@ def run_global(scenario, case, model, tr, F) -> Solution:
             along = peak1 * (cap / force if force > 0 else 1.0) * (1 + s.segment_tol)
         elif peak1 is not None:
             along = peak1 * (1 + PATH_RISE)
-        r2, res2, lam = _within_cap(model, tr, F, rho1, r2, scenario, margin, cap, _points(nlp), along)
+        t0 = time.perf_counter()
+        start = _stage2_start(model, tr, F, scenario, margin, nlp, cap, along, candidates, (label, rho1, sg),
+                              s.second_stage)
+        _CHECK_TIME[0] += time.perf_counter() - t0
+        label2, rho_s, sg_s, obj_s = start
+        r2, _, st2 = nlp.solve(rho_s, sg_s, stage=1, t_cap=cap * (1 - CAP_MARGIN), warm=True,
+                               max_iter=s.stage2_max_iter)
+        t0 = time.perf_counter()
+        r2, res2, lam = _within_cap(model, tr, F, rho_s, r2, scenario, margin, cap, _points(nlp), along)
         e2 = None if res2 is None else energy(pose_table(model, tr, F, r2))
-        # kept only if it improves stage 2's own objective
-        keep = res2 is not None and (
-            _stage2_objective(model, tr, F, r2, s.second_stage) < _stage2_objective(model, tr, F, rho1,
-                                                                                       s.second_stage))
+        # kept only if it improves stage 2's own objective over its start
+        keep = res2 is not None and _stage2_objective(model, tr, F, r2, s.second_stage) < obj_s
         _CHECK_TIME[0] += time.perf_counter() - t0
         st2["return_status"] = verdict(st2)
         stats["stage2"] = {"objective": s.second_stage, "ipopt": st2["return_status"],
                            "iterations": st2["iterations"], "solve_s": st2["solve_s"],
                            "largest_multiplier": st2["largest_multiplier"],
                            "N": None if res2 is None else res2[0], "energy_J": e2, "kept": keep,
-                           "step_toward_stage2": lam}
+                           "step_toward_stage2": lam, "start": label2,
+                           "start_energy_J": energy(pose_table(model, tr, F, rho_s))}
         if keep:
             rho1 = r2
+        elif rho_s is not rho1:  # the cheaper start is itself a verified solution within the cap
+            rho1, sg = rho_s, sg_s
         if status == "ok" and not st2["success"]:  # the energy is not at a stage-2 optimum: say so
             status = (f"budget reached (stage 2, {st2['return_status']}): best feasible solution kept"
                       if st2["return_status"] in BUDGET_STATUSES else
                       f"stage 2 failed ({st2['return_status']}): best feasible solution kept")
         message += (f"; stage 2 ({s.second_stage}, IPOPT {st2['return_status']} after {st2['iterations']} "
-                    f"iterations) {'kept' if keep else NOT_KEPT}")
+                    f"iterations{'' if label2 == label else f', from {label2}'}) {'kept' if keep else NOT_KEPT}")
     stats["build_s"] = sum(n.build_s for n in _BUILT)
     _BUILT.clear()
     seg_tried = (stats.get("segments") or {}).get("starts", [])
