@@ -507,10 +507,10 @@ def test_diverging_multipliers_are_reported_and_never_called_a_success(monkeypat
 def _stage2_case(monkeypatch=None, fixed=("21", "31"), **patch):
     """The seed spiral at 101 poses, 21 and 31 held: without CAP_MARGIN its stage 2 came out above
     the cap by a hair and only a step halfway back to stage 1 passed (167.6 J instead of 121.2 J)."""
-    from prpr_nlp.methods import global_method
+    from prpr_nlp.methods import stage2
     from prpr_nlp.runner import run_case
     for name, value in patch.items():
-        monkeypatch.setattr(global_method, name, value)
+        monkeypatch.setattr(stage2, name, value)
     d = spiral_dict(101) | {"cases": [{"method": "global", "fixed": list(fixed)}]}
     d["solver"] = {"lower_bound": False}
     sc = S.from_dict(d)
@@ -522,7 +522,7 @@ def test_stage2_is_kept_whole_and_never_raises_the_path_beyond_its_allowance():
     """Stage 2's NLP holds t below the cap by CAP_MARGIN, so its own solution passes the check
     (no step back toward stage 1), and the force along the path stays within PATH_RISE of
     stage 1's."""
-    from prpr_nlp.methods.global_method import PATH_RISE
+    from prpr_nlp.methods.stage2 import PATH_RISE
     r = _stage2_case()
     st2 = r.stats["stage2"]
     assert r.ok and st2["kept"] and st2["step_toward_stage2"] == 1.0, st2

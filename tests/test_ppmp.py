@@ -182,7 +182,7 @@ def test_table1_run_global_every_combination(table1_run):
         _check_csv(g, out)
         for pp in (pp, cases[f"ppmp_fixed-{tag}_guard"]):
             if pp["status"] == "ok" and pp["singularity_crossings"] == 0:
-                # stage 2's cap keeps a relative room of 1e-6 (global_method.CAP_ROOM): no more above it
+                # stage 2's cap keeps a relative room of 1e-6 (stage2.CAP_ROOM): no more above it
                 assert g["max_force_N"] <= pp["max_force_N"] * (1 + 1e-6), (tag, pp["case"])
         # stage 2: within 0.5 % of stage 1's force, and no dearer
         st = g["stats"]

@@ -1,0 +1,57 @@
+"""A candidate of method ``global`` checked through the model: the stroke and speed limits,
+one sign of ``det(J2)`` at the poses and between them, and its largest force (what the NLP's
+``t`` bounds). Every start, every IPOPT solution and stage 2's result pass here; the time spent
+is the stats' ``checks_s``."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from ..evaluation.feasibility import GUARD_MARGIN_SLACK, feasibility_violation
+from ..evaluation.metrics import forces_at, max_force, pose_table, segment_forces, singularity_crossings
+from .settings import GlobalSettings
+
+#: Time spent in :func:`check` (through the model), reset per case: the stats' ``checks_s``.
+CHECK_TIME = [0.0]
+
+
+def check(model, tr, F, rho1, scenario, margin: float, points=None):
+    """(max force, sign of det(J2)) of a candidate, through the model: None if it breaks
+    a stroke or a speed limit by more than 1e-6, or changes the sign of det(J2) at a
+    pose or at any sample of the straight segments between poses. With ``points``
+    (segment, fraction) the force is the largest at the poses and at those points:
+    what the NLP's ``t`` bounds."""
+    t0 = time.perf_counter()
+    try:
+        return check_untimed(model, tr, F, rho1, scenario, margin, points)
+    finally:
+        CHECK_TIME[0] += time.perf_counter() - t0
+
+
+def check_untimed(model, tr, F, rho1, scenario, margin, points):
+    steps = pose_table(model, tr, F, rho1)
+    if not np.all(np.isfinite(steps["det_J2"])):
+        return None
+    man = scenario.manipulator
+    if feasibility_violation(steps, tr, man.stroke_m, man.max_speed_m_s, model.manipulator) is not None:
+        return None
+    if singularity_crossings(steps["det_J2"]) or np.min(np.abs(steps["det_J2"])) < GUARD_MARGIN_SLACK * margin:
+        return None
+    samples = GlobalSettings.of(scenario).between_step_samples
+    _, det = segment_forces(model, tr, F, rho1, np.arange(tr.n_poses - 1), samples)
+    if np.any(np.sign(det) != np.sign(steps["det_J2"][0])):
+        return None
+    force = max_force(steps)
+    if points is not None and points[0].size:
+        tau_s, det_s = forces_at(model, tr, F, rho1, points[0], points[1])
+        if not np.all(np.isfinite(tau_s)) or np.any(np.sign(det_s) != np.sign(steps["det_J2"][0])):
+            return None
+        force = max(force, float(tau_s.max()))
+    return force, float(np.sign(steps["det_J2"][0]))
+
+
+def points(nlp):
+    """The NLP's segment points ``(k, u)``: where its ``t`` bounds the force between poses."""
+    return nlp.segment_k, nlp.segment_u
