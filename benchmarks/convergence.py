@@ -45,7 +45,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from run import OUT, machine  # noqa: E402  (benchmarks/run.py: the results folder, the machine line)
 
-from prpr_nlp.methods.global_method import REFINE_WITHIN  # noqa: E402
+from prpr_nlp.methods.global_starts import REFINE_WITHIN  # noqa: E402
 from prpr_nlp.model.combinations import DOKR_COMBINATIONS, fixed_tag  # noqa: E402
 
 CONFIG = ROOT / "configs" / "spiral.yaml"

@@ -147,7 +147,8 @@ def _stop_pool(pool: ProcessPoolExecutor) -> None:
     (CPython 3.11); a run interrupted early (the pool just started) then ended with
     ``OSError: Bad file descriptor`` and a traceback after its 130. Once the thread has
     ended, the pipe is marked closed and the exit hook leaves it alone. Terminated workers
-    release it at once; the bound only keeps a stuck pool from holding the exit.
+    release it at once; the bound keeps a stuck pool from delaying the interruption's own
+    report (at exit Python joins the thread anyway).
     """
     manager = getattr(pool, "_executor_manager_thread", None)
     for proc in list((getattr(pool, "_processes", None) or {}).values()):

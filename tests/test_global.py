@@ -596,6 +596,7 @@ def test_stage2_starts_from_the_cheapest_verified_candidate_within_its_cap():
         assert r.max_force_N <= r.stats["stage1_N"] * (1 + GlobalSettings.of(sc).force_slack) + 1e-9
         assert r.max_force_N == pytest.approx(force, rel=1e-5)
         assert r.energy_J <= st2["start_energy_J"] * (1 + 1e-12) <= r.stats["stage1_energy_J"] * (1 + 1e-12)
+        assert r.stats["det_sign"] == np.sign(r.det_J2[0]) and np.all(np.sign(r.det_J2) == r.stats["det_sign"])
         for more, q in res.items():
             if held < more:
                 assert r.energy_J <= q.energy_J, (sorted(held), r.energy_J, sorted(more), q.energy_J)

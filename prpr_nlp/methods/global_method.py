@@ -247,6 +247,7 @@ def run_global(scenario, case, model, tr, F) -> Solution:
         rho1, sg, status, words = solve_stage2(scenario, model, tr, F, nlp, candidates, (label, rho1, sg), force,
                                                best_start, peak1, status, stats)
         message += words
+        stats["det_sign"] = int(sg)  # the result's: stage 2 may start from a candidate of the other sign
     stats["build_s"] = sum(n.build_s for n in _BUILT)
     _BUILT.clear()
     seg_tried = (stats.get("segments") or {}).get("starts", [])

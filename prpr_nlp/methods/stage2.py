@@ -41,7 +41,7 @@ PATH_RISE = 0.05
 #: The message's words for a stage 2 that :func:`_within_cap` or its objective turned down.
 NOT_KEPT = "not kept: infeasible, above the force cap at the poses or along the path, or no cheaper"
 
-#: Steps back from stage 2's solution toward stage 1's, tried in turn (see :func:`_within_cap`).
+#: Steps back from stage 2's solution toward its start, tried in turn (see :func:`_within_cap`).
 CAP_BLENDS = (1.0, 1 - 1e-4, 1 - 1e-3, 1 - 1e-2, 0.9, 0.5)
 
 
@@ -53,7 +53,8 @@ def _within_cap(model, tr, F, rho_1, rho_2, scenario, margin: float, cap: float,
 
     IPOPT meets ``t <= t_cap`` to its tolerance, and the lifted statics to theirs, so the
     model's force at its solution can exceed the cap by a hair (seen: 1.3e-5 N). ``rho_1``
-    (the stage-1 solution) is within the cap, and a step back toward it removes the excess
+    (stage 2's start: stage 1's solution, or a cheaper verified candidate) is within the cap, and a
+    step back toward it removes the excess
     at almost none of the energy saved. Stage 2's NLP holds ``t`` :data:`CAP_MARGIN` below the
     cap, so its own solution usually passes; a cap tightened by more than the room, below
     stage 1's force, made the start infeasible, and IPOPT wandered through its restoration
@@ -173,8 +174,8 @@ def solve_stage2(scenario, model, tr, F, nlp, candidates, best, force, best_star
                        "N": None if res2 is None else res2[0], "energy_J": e2, "kept": keep,
                        "step_toward_stage2": lam, "start": label2,
                        "start_energy_J": energy(pose_table(model, tr, F, rho_s))}
-    if keep:
-        rho1 = r2
+    if keep:  # stage 2 kept the start's sign of det(J2): its NLP holds s det(J2) >= margin with it
+        rho1, sg = r2, res2[1]
     elif rho_s is not rho1:  # the cheaper start is itself a verified solution within the cap
         rho1, sg = rho_s, sg_s
     if status == "ok" and not st2["success"]:  # the energy is not at a stage-2 optimum: say so

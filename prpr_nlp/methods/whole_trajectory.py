@@ -244,7 +244,7 @@ class WholeTrajectoryNLP:
         # the poses. Without it the optimum swings a short leg through A_i = B_i in one step
         # and det(J2) dips through zero between two poses (seen: 151,000 N between poses). It does
         # not keep det(J2) from vanishing between poses otherwise (concurrent or parallel distal
-        # lines): global_method's check samples that.
+        # lines): the candidate check (candidate_check.check) samples that.
         dots = ca.vertcat(*[d[2 * i, 1:] * d[2 * i, :-1] + d[2 * i + 1, 1:] * d[2 * i + 1, :-1]
                             for i in range(3)])
         cos_swing = float(np.cos(np.radians(max_leg_swing_deg)))
