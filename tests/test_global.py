@@ -602,3 +602,25 @@ def test_stage2_starts_from_the_cheapest_verified_candidate_within_its_cap():
                 assert r.energy_J <= q.energy_J, (sorted(held), r.energy_J, sorted(more), q.energy_J)
     # stage 1's optimum was not the cheapest start in at least one combination (else this tests nothing)
     assert any(r.stats["stage2"]["start"] != r.stats["stage1_from"] for r in res.values())
+
+
+def test_the_candidate_check_applies_the_nlps_leg_swing_limit():
+    """A start that turns a leg by more than ``max_leg_swing_deg`` between two poses is not a point
+    of the NLP, so the check turns it down (it may not become the result nor stage 2's start). The
+    quickstart's optimum (a leg turned by 90 degrees, to IPOPT's tolerance, when this was written)
+    passes at 90 degrees and fails at 45."""
+    import prpr_nlp
+    from prpr_nlp.methods.candidate_check import SWING_TOL_M2, check, swing_violation
+    from prpr_nlp.methods.settings import GlobalSettings
+
+    sc = prpr_nlp.load_scenario(prpr_nlp.configs_dir() / "quickstart.yaml", solver={"lower_bound": False})
+    r = prpr_nlp.solve(sc, "global", [])
+    tr = sc.build_trajectory()
+    F = sc.build_wrench(tr)
+    model = Model.of(sc.manipulator.geometry, "3-PRPR")
+    margin = GlobalSettings.of(sc).guard_margin
+    assert r.ok and swing_violation(model, tr, F, r.rho1, 90.0) <= SWING_TOL_M2
+    assert check(model, tr, F, r.rho1, sc, margin) is not None
+    narrow = prpr_nlp.load_scenario(prpr_nlp.configs_dir() / "quickstart.yaml", solver={"max_leg_swing_deg": 45.0})
+    assert swing_violation(model, tr, F, r.rho1, 45.0) > 1e-4
+    assert check(model, tr, F, r.rho1, narrow, margin) is None
