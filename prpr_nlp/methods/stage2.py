@@ -45,7 +45,7 @@ NOT_KEPT = "not kept: infeasible, above the force cap at the poses or along the 
 CAP_BLENDS = (1.0, 1 - 1e-4, 1 - 1e-3, 1 - 1e-2, 0.9, 0.5)
 
 
-def _within_cap(model, tr, F, rho_1, rho_2, scenario, margin: float, cap: float, points=None,
+def _within_cap(model, tr, F, rho_1, rho_2, scenario, margin: float, cap: float, segment_points=None,
                 along: float | None = None):
     """The first of ``rho_1 + lam (rho_2 - rho_1)``, lam in :data:`CAP_BLENDS`, that passes
     :func:`~prpr_nlp.methods.candidate_check.check` with its max force within ``cap``, its check
@@ -67,7 +67,7 @@ def _within_cap(model, tr, F, rho_1, rho_2, scenario, margin: float, cap: float,
     """
     for lam in CAP_BLENDS:
         r = rho_1 + lam * (rho_2 - rho_1)
-        res = check(model, tr, F, r, scenario, margin, points)
+        res = check(model, tr, F, r, scenario, margin, segment_points)
         if res and res[0] <= cap:
             if along is not None:
                 t0 = time.perf_counter()
