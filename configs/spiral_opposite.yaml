@@ -75,7 +75,7 @@ solver:
                                 #   results depend on the machine's speed; the iteration budgets do not)
   second_stage: energy          # global: then minimise energy (or tau2, or none)
   force_slack: 0.005            # global stage 2 keeps the max force within 0.5 % of stage 1
-  stage2_max_iter: 1000         # global: IPOPT budget of stage 2
+  stage2_max_iter: 2000         # global: IPOPT budget of stage 2
   segment_points: 0             # global: interior points per segment where |tau| <= t too (0: at the poses
                                 #   only, the paper's problem; docs/whole_trajectory_evidence.md)
   segment_refine: 0             # global: passes adding a point at each segment's peak above t (with points)

@@ -23,17 +23,26 @@ from .evaluation.case_result import CaseResult, Solution, build_case_result
 from .methods import registry
 from .methods import threads as threads_mod
 from .model import Model
+from .model.frame import canonical
 
 
 def run_case(scenario, case, tr, F) -> CaseResult:
     """Solve one case of ``scenario`` on trajectory ``tr`` under the wrench ``F`` (N, 3).
 
-    The wall time is the case's whole time: the method and the checks of its result.
+    The wall time is the case's whole time: the method and the checks of its result. A method of
+    :data:`~prpr_nlp.methods.registry.CANONICAL_FRAME` solves the scene in its canonical frame
+    (:mod:`prpr_nlp.model.frame`), and its result is reported on the inputs it solved, turned back.
     """
     model = Model.of(scenario.manipulator.geometry, case.manipulator)
     t0 = time.perf_counter()
+    solver_model, tr_s, F_s = model, tr, F
+    if case.method in registry.CANONICAL_FRAME:
+        geometry, frame = canonical(scenario.manipulator.geometry)
+        tr_s, F_s = frame.to_canonical(tr, F)
+        solver_model = Model.of(geometry, case.manipulator)
+        tr, F = frame.to_user(tr_s, F_s)
     try:
-        sol = registry.method(case.method)(scenario, case, model, tr, F)
+        sol = registry.method(case.method)(scenario, case, solver_model, tr_s, F_s)
     except Exception as exc:  # noqa: BLE001 - a method's defect becomes the case's status, not the run's end
         interrupt.check()  # CasADi reports an interruption as a RuntimeError of its own
         text = " ".join(str(exc).split())

@@ -230,11 +230,11 @@ def _assert_same_results(a, b):
     for x, y in zip(a, b, strict=True):
         assert x.status == y.status, (x.case, x.status, y.status)
         for k in ("max_force_N", "max_force_between_steps_N", "energy_J"):
-            assert getattr(x, k) == pytest.approx(getattr(y, k), rel=1e-6), (x.case, k)
+            assert getattr(x, k) == pytest.approx(getattr(y, k), rel=1e-9), (x.case, k)
         assert x.singularity_crossings == y.singularity_crossings == 0
         # the lower bound is a figure of the same problem too (its grids are in base lengths)
         assert x.stats["lower_bound_N"] is not None
-        assert x.stats["lower_bound_N"] == pytest.approx(y.stats["lower_bound_N"], rel=1e-6), x.case
+        assert x.stats["lower_bound_N"] == pytest.approx(y.stats["lower_bound_N"], rel=1e-9), x.case
 
 
 #: the combination whose stage 2 failed on the negated seed wrench, and one with every base joint free
@@ -624,3 +624,33 @@ def test_the_candidate_check_applies_the_nlps_leg_swing_limit():
     narrow = prpr_nlp.load_scenario(prpr_nlp.configs_dir() / "quickstart.yaml", solver={"max_leg_swing_deg": 45.0})
     assert swing_violation(model, tr, F, r.rho1, 45.0) > 1e-4
     assert check(model, tr, F, r.rho1, narrow, margin) is None
+
+
+@pytest.mark.parametrize("turn_deg", [120.0, 37.0])
+def test_a_turned_figure_eight_gives_the_same_numbers(tmp_path, turn_deg):
+    """tests/scenarios/figure_eight.yaml through the 101 waypoints of figure_eight_101.csv, turned
+    about the base's centre with its legs (waypoints and ``leg_angles_deg``; the tangential wrench
+    turns with the path, ``phi`` and the moment stay): the same statuses, forces, energies, stage-2
+    walks and bounds, to 1e-9. Stage 2 walks hundreds of iterations through a nonconvex landscape,
+    and before the canonical frame (prpr_nlp/model/frame.py) the inputs' rounding sent it to other
+    optima: nothing held 76.11 J against 76.41 J (120 degrees) and 76.56 J (37 degrees), 31 held
+    78.16 J against 78.14 J and 78.18 J."""
+    import yaml
+
+    here = Path(__file__).parent / "scenarios"
+    d = yaml.safe_load((here / "figure_eight.yaml").read_text())
+    d["trajectory"]["path"] = str(here / "figure_eight_101.csv")
+    xy = np.loadtxt(here / "figure_eight_101.csv", delimiter=",", skiprows=1)
+    c, s = np.cos(np.radians(turn_deg)), np.sin(np.radians(turn_deg))
+    turned = np.column_stack([c * xy[:, 0] - s * xy[:, 1], s * xy[:, 0] + c * xy[:, 1]])
+    np.savetxt(tmp_path / "turned.csv", turned, delimiter=",", header="x_m,y_m", comments="", fmt="%.17g")
+    rot = json.loads(json.dumps(d))
+    rot["trajectory"]["path"] = str(tmp_path / "turned.csv")
+    rot["manipulator"]["leg_angles_deg"] = [a + turn_deg for a in d["manipulator"]["leg_angles_deg"]]
+    combos = [(), ("31",)]
+    for x, y in zip(_global_cases(d, combos), _global_cases(rot, combos), strict=True):
+        assert x.status == y.status, (x.case, x.status, y.status)
+        for k in ("max_force_N", "max_force_between_steps_N", "energy_J"):
+            assert getattr(x, k) == pytest.approx(getattr(y, k), rel=1e-9), (x.case, k)
+        assert x.stats["stage2"]["iterations"] == y.stats["stage2"]["iterations"], x.case
+        assert x.stats["lower_bound_N"] == pytest.approx(y.stats["lower_bound_N"], rel=1e-9), x.case

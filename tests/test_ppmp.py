@@ -182,8 +182,10 @@ def test_table1_run_global_every_combination(table1_run):
         _check_csv(g, out)
         for pp in (pp, cases[f"ppmp_fixed-{tag}_guard"]):
             if pp["status"] == "ok" and pp["singularity_crossings"] == 0:
-                # stage 2's cap keeps a relative room of 1e-6 (stage2.CAP_ROOM): no more above it
-                assert g["max_force_N"] <= pp["max_force_N"] * (1 + 1e-6), (tag, pp["case"])
+                # stage 2's cap keeps a relative room of 1e-6 (stage2.CAP_ROOM): no more above it, but
+                # for the canonical frame's rounding of the inputs (model/frame.py: the wrench by at
+                # most 4.8e-7 N, 5e-9 of it; seen 1.8e-9 more, 11-31 held)
+                assert g["max_force_N"] <= pp["max_force_N"] * (1 + 1e-6) * (1 + 1e-8), (tag, pp["case"])
         # stage 2: within 0.5 % of stage 1's force, and no dearer
         st = g["stats"]
         assert g["max_force_N"] <= st["stage1_N"] * 1.005 and g["energy_J"] <= st["stage1_energy_J"] + 1e-9

@@ -172,7 +172,7 @@ SOLVER_KEYS = {
     "global_refine": (number(integer=True, lo=1, hi=100), 2),  # best starts refined by IPOPT
     "global_ppmp_step1": (boolean, False),  # also start from the full PPMP (step 1) of the combination
     # IPOPT budget of the second stage (the seed spiral's eight combinations: 12 to 571 iterations)
-    "stage2_max_iter": (number(integer=True, lo=1, hi=100_000), 1000),
+    "stage2_max_iter": (number(integer=True, lo=1, hi=100_000), 2000),
     # per IPOPT solve: a safety net far above the iteration budgets. A wall-time limit that
     # binds makes the result depend on the machine's speed and load (seen: another optimum
     # under load with 30 s); the iteration budgets are what make runs repeatable.

@@ -21,6 +21,10 @@ _METHODS = {
 #: The method names, in the order the documentation lists them.
 METHODS = tuple(_METHODS)
 
+#: Methods that solve the scene in its canonical frame (:mod:`prpr_nlp.model.frame`): their
+#: nonconvex walks must not part on the rounding of a turned copy of the scene.
+CANONICAL_FRAME = frozenset({"global"})
+
 
 def method(name: str) -> Callable:
     """The function of method ``name`` (one of :data:`METHODS`)."""
