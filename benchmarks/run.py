@@ -190,8 +190,7 @@ def _phases(st) -> list[float]:
 def bench_global(repeats: int) -> None:
     """Method global per combination (``--jobs 1`` conditions: one case at a time in this
     process): every phase's time, the forces at and between the poses, the lower bound."""
-    from prpr_nlp.evaluation.case_result import build_case_result
-    from prpr_nlp.methods.global_method import run_global
+    from prpr_nlp.runner import run_case  # as the command line runs it: in the canonical frame, checked
 
     sc, tr, F, model = _seed()
     over = _global_settings()
@@ -205,10 +204,9 @@ def bench_global(repeats: int) -> None:
         walls, cpus, phases, res = [], [], [], None
         for _ in range(repeats):
             t0, c0 = time.perf_counter(), time.process_time()
-            sol = run_global(sc, case, model, tr, F)
+            res = run_case(sc, case, tr, F)
             walls.append(time.perf_counter() - t0)
             cpus.append(time.process_time() - c0)
-            res = build_case_result(case, model, tr, F, sol, sc, walls[-1])
             st = res.stats
             phases.append(_phases(st))
         st = res.stats
@@ -380,21 +378,19 @@ def _case_one(poses: int, repeats: int) -> dict:
     default setting, ``repeats`` times in this (fresh) process: what a user's run costs."""
     import resource
 
-    from prpr_nlp.evaluation.case_result import build_case_result
-    from prpr_nlp.methods.global_method import run_global
+    from prpr_nlp.runner import run_case  # as the command line runs it: in the canonical frame, checked
 
     raw = yaml.safe_load((ROOT / "configs" / "spiral.yaml").read_text())
     raw["trajectory"]["poses"] = poses
     sc = S.from_dict(raw)
     tr = sc.build_trajectory()
-    F, model = sc.build_wrench(tr), Model(sc.manipulator.geometry)
+    F = sc.build_wrench(tr)
     case = _global_case(sc, ())
     walls, phases, runs = [], [], []
     for _ in range(repeats):
         t0 = time.perf_counter()
-        sol = run_global(sc, case, model, tr, F)
+        res = run_case(sc, case, tr, F)
         walls.append(time.perf_counter() - t0)
-        res = build_case_result(case, model, tr, F, sol, sc, walls[-1])
         phases.append(_phases(res.stats))
         runs.append((res.status, res.max_force_N, res.energy_J))
     st = res.stats

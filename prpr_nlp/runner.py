@@ -23,7 +23,7 @@ from .evaluation.case_result import CaseResult, Solution, build_case_result
 from .methods import registry
 from .methods import threads as threads_mod
 from .model import Model
-from .model.frame import canonical
+from .model.frame import solved_inputs
 
 
 def run_case(scenario, case, tr, F) -> CaseResult:
@@ -37,10 +37,8 @@ def run_case(scenario, case, tr, F) -> CaseResult:
     t0 = time.perf_counter()
     solver_model, tr_s, F_s = model, tr, F
     if case.method in registry.CANONICAL_FRAME:
-        geometry, frame = canonical(scenario.manipulator.geometry)
-        tr_s, F_s = frame.to_canonical(tr, F)
+        geometry, tr_s, F_s, tr, F = solved_inputs(scenario.manipulator.geometry, tr, F)
         solver_model = Model.of(geometry, case.manipulator)
-        tr, F = frame.to_user(tr_s, F_s)
     try:
         sol = registry.method(case.method)(scenario, case, solver_model, tr_s, F_s)
     except Exception as exc:  # noqa: BLE001 - a method's defect becomes the case's status, not the run's end

@@ -626,15 +626,15 @@ def test_the_candidate_check_applies_the_nlps_leg_swing_limit():
     assert check(model, tr, F, r.rho1, narrow, margin) is None
 
 
-@pytest.mark.parametrize("turn_deg", [120.0, 37.0])
-def test_a_turned_figure_eight_gives_the_same_numbers(tmp_path, turn_deg):
+@pytest.mark.parametrize("turn_deg,legs", [(120.0, [210.0, 330.0, 90.0]), (37.0, [127.0, 247.0, 367.0])])
+def test_a_turned_figure_eight_gives_the_same_numbers(tmp_path, turn_deg, legs):
     """tests/scenarios/figure_eight.yaml through the 101 waypoints of figure_eight_101.csv, turned
     about the base's centre with its legs (waypoints and ``leg_angles_deg``; the tangential wrench
     turns with the path, ``phi`` and the moment stay): the same statuses, forces, energies, stage-2
     walks and bounds, to 1e-9. Stage 2 walks hundreds of iterations through a nonconvex landscape,
     and before the canonical frame (prpr_nlp/model/frame.py) the inputs' rounding sent it to other
     optima: nothing held 76.11 J against 76.41 J (120 degrees) and 76.56 J (37 degrees), 31 held
-    78.16 J against 78.14 J and 78.18 J."""
+    78.16 J against 78.14 J and 78.18 J. The turned legs are written as a user might: 90 for 450."""
     import yaml
 
     here = Path(__file__).parent / "scenarios"
@@ -646,10 +646,11 @@ def test_a_turned_figure_eight_gives_the_same_numbers(tmp_path, turn_deg):
     np.savetxt(tmp_path / "turned.csv", turned, delimiter=",", header="x_m,y_m", comments="", fmt="%.17g")
     rot = json.loads(json.dumps(d))
     rot["trajectory"]["path"] = str(tmp_path / "turned.csv")
-    rot["manipulator"]["leg_angles_deg"] = [a + turn_deg for a in d["manipulator"]["leg_angles_deg"]]
+    rot["manipulator"]["leg_angles_deg"] = legs
     combos = [(), ("31",)]
     for x, y in zip(_global_cases(d, combos), _global_cases(rot, combos), strict=True):
-        assert x.status == y.status, (x.case, x.status, y.status)
+        assert x.ok and x.status == y.status, (x.case, x.status, y.status)
+        assert x.stats["lower_bound_N"] is not None
         for k in ("max_force_N", "max_force_between_steps_N", "energy_J"):
             assert getattr(x, k) == pytest.approx(getattr(y, k), rel=1e-9), (x.case, k)
         assert x.stats["stage2"]["iterations"] == y.stats["stage2"]["iterations"], x.case

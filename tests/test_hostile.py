@@ -250,6 +250,26 @@ def test_resume_with_methods_keeps_the_other_methods_cases(tmp_path):
     assert after["given"] == before["given"]
 
 
+def test_resume_keeps_a_finished_global_case(tmp_path):
+    """A global case's CSV holds the rounded inputs of its canonical frame (model/frame.py); --resume
+    checks it against those, made again by the same function, and keeps it. Before, its times and
+    forces were checked against the scenario's own, differed by 1e-10 and 5e-7, and every finished
+    global case (the dearest kind) ran again. Turned by 37 degrees, so that the frame rotates too."""
+    d = spiral_dict(41, cases=[{"method": "global", "fixed": ["11", "21", "31"]}])
+    d["manipulator"]["leg_angles_deg"] = [127.0, 247.0, 7.0]
+    d["solver"]["lower_bound"] = False
+    scenario = write_yaml(tmp_path / "s.yaml", d)
+    out = tmp_path / "out"
+    assert run_cli("run", scenario, "--out", out, "--quiet").returncode == 0
+    (before,) = _summary(out)["cases"]
+    assert before["status"] == "ok", before["status"]
+    p = run_cli("run", scenario, "--resume", out)
+    assert p.returncode == 0, p.stderr
+    assert "1 of 1 cases already done" in p.stderr, p.stderr
+    (after,) = assert_folder_matches_summary(out)["cases"]
+    assert after == before  # kept as it was: the same wall_s, not run again
+
+
 @pytest.mark.parametrize("mutation", ["header-only", "truncated", "edited", "deleted", "empty", "ragged"])
 def test_resume_reverifies_kept_cases_against_their_csv(tmp_path, mutation):
     """Issue 15 #5 and #9: a kept case's CSV must bear out its summary entry, else the case runs again."""

@@ -23,7 +23,9 @@ from ..evaluation.metrics import (
 )
 from ..evaluation.run_result import RunResult
 from ..exceptions import ResultsError, ScenarioError
+from ..methods.registry import CANONICAL_FRAME
 from ..model import Geometry, Model
+from ..model.frame import solved_inputs
 from .files import read_steps_csv
 
 #: A case whose worker process died: not finished, a resume runs it again (as prpr_nlp.runner.WORKER_DIED).
@@ -197,6 +199,10 @@ def verified_case(out: Path, entry: dict, scenario, tr, F, models: dict) -> Case
     if spec.manipulator not in models:
         models[spec.manipulator] = Model(scenario.manipulator.geometry, spec.manipulator)
     model = models[spec.manipulator]
+    if spec.method in CANONICAL_FRAME:  # its CSV holds the rounded inputs it solved (model/frame.py)
+        if "solved_inputs" not in models:
+            models["solved_inputs"] = solved_inputs(scenario.manipulator.geometry, tr, F)[3:]
+        tr, F = models["solved_inputs"]
     rho1 = np.column_stack([steps["rho11_m"], steps["rho21_m"], steps["rho31_m"]])
     with np.errstate(all="ignore"):
         again = pose_table(model, tr, F, rho1)
