@@ -171,7 +171,8 @@ SOLVER_KEYS = {
     "ipopt_max_iter": (number(integer=True, lo=1, hi=100_000), 500),
     "global_refine": (number(integer=True, lo=1, hi=100), 2),  # best starts refined by IPOPT
     "global_ppmp_step1": (boolean, False),  # also start from the full PPMP (step 1) of the combination
-    # IPOPT budget of the second stage (the seed spiral's eight combinations: 12 to 571 iterations)
+    # IPOPT budget of the second stage (the seed's eight combinations: 10 to 390 iterations; the
+    # quickstart's 571 to 1,009 under rounding-level changes of its inputs, docs/formulation.md)
     "stage2_max_iter": (number(integer=True, lo=1, hi=100_000), 2000),
     # per IPOPT solve: a safety net far above the iteration budgets. A wall-time limit that
     # binds makes the result depend on the machine's speed and load (seen: another optimum

@@ -16,7 +16,7 @@ import numpy as np
 from ..evaluation.metrics import actuator_arrays, energy, pose_table, segment_peaks
 from .candidate_check import CHECK_TIME, check, check_untimed, points
 from .settings import GlobalSettings
-from .whole_trajectory import verdict
+from .whole_trajectory import STAGE2_IPOPT, verdict
 
 #: Smallest room stage 2 has above stage 1's max force (relative): see :func:`solve_stage2`.
 CAP_ROOM = 1e-6
@@ -160,7 +160,7 @@ def solve_stage2(scenario, model, tr, F, nlp, candidates, best, force, best_star
     CHECK_TIME[0] += time.perf_counter() - t0
     label2, rho_s, sg_s, obj_s = start
     r2, _, st2 = nlp.solve(rho_s, sg_s, stage=1, t_cap=cap * (1 - CAP_MARGIN), warm=True,
-                           max_iter=s.stage2_max_iter)
+                           max_iter=s.stage2_max_iter, options=STAGE2_IPOPT)
     t0 = time.perf_counter()
     r2, res2, lam = _within_cap(model, tr, F, rho_s, r2, scenario, margin, cap, points(nlp), along)
     e2 = None if res2 is None else energy(pose_table(model, tr, F, r2))

@@ -107,6 +107,14 @@ IPOPT_WARM = {"ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-5, "ipop
 #: local optimum next to the start); the other six combinations end where they did.
 IPOPT_MONOTONE = {"ipopt.mu_strategy": "monotone"}
 
+#: Stage 2's own options: no second-order corrections in the filter line search. Its walk from a
+#: stage-1 optimum is hundreds of short steps, and the corrections lengthened it: over rounding-level
+#: draws of the wrench, the quickstart's stage 2 (nothing held) took 405 to 521 iterations without
+#: them and 673 to 943 with them (six draws each), the seed's with 11 and 21 held 76 to 130 against
+#: 150 to 614 (three), at the same energies; nothing held and 31 held were a wash (240 to 367
+#: against 280 to 333; 361 to 465 against 363 to 509). docs/whole_trajectory_evidence.md, section 13.
+STAGE2_IPOPT = (("ipopt.max_soc", 0),)
+
 
 def verdict(stats: dict) -> str:
     """IPOPT's return status of a :meth:`WholeTrajectoryNLP.solve`, or ``Restoration_Stalled``
@@ -277,15 +285,17 @@ class WholeTrajectoryNLP:
         self.constraint_groups = [(name, int(gg.shape[0])) for name, gg, _, _ in c.groups]
         self.build_s = time.perf_counter() - t0
 
-    def solver(self, warm: bool, max_iter: int | None = None, monotone: bool = True) -> ca.Function:
+    def solver(self, warm: bool, max_iter: int | None = None, monotone: bool = True,
+               options: tuple = ()) -> ca.Function:
         """The IPOPT ``nlpsol``, created once per option set and reused for every start. Its
-        options are IPOPT's only (``ipopt.*``): none changes how the derivatives are generated,
-        so the first solver's are shared (those it has: no Hessian under a limited-memory one)."""
-        key = (warm, max_iter, monotone)
+        options are IPOPT's only (``ipopt.*``, ``options`` as ``(name, value)`` pairs): none
+        changes how the derivatives are generated, so the first solver's are shared (those it
+        has: no Hessian under a limited-memory one)."""
+        key = (warm, max_iter, monotone, options)
         if key not in self._solvers:
             t0 = time.perf_counter()
             opts = {**IPOPT_DEFAULTS, **(IPOPT_WARM if warm else {}), **(IPOPT_MONOTONE if monotone else {}),
-                    **self.ipopt_options}
+                    **dict(options), **self.ipopt_options}
             if max_iter is not None:
                 opts["ipopt.max_iter"] = max_iter
             prepare_ipopt()
@@ -338,12 +348,13 @@ class WholeTrajectoryNLP:
         return rho1
 
     def solve(self, rho1_start, sign: float, stage: int = 0, t_cap: float = 1e9, warm: bool = False,
-              max_iter: int | None = None, monotone: bool = True):
+              max_iter: int | None = None, monotone: bool = True, options: tuple = ()):
         """Solve from a start; returns ``(rho1 (N, 3), t, stats)``. ``stats['success']``
         is IPOPT's verdict; the last iterate is returned even when IPOPT failed, so that
         the caller can check it and keep the best feasible one. ``monotone`` selects IPOPT's
-        monotone barrier update (:data:`IPOPT_MONOTONE`, the default), else its adaptive one."""
-        solver = self.solver(warm, max_iter, monotone)
+        monotone barrier update (:data:`IPOPT_MONOTONE`, the default), else its adaptive one;
+        ``options``, more IPOPT options as ``(name, value)`` pairs (stage 2's :data:`STAGE2_IPOPT`)."""
+        solver = self.solver(warm, max_iter, monotone, options)
         nf, nh, N = self._n
         t0 = time.perf_counter()
         x0 = self.start_vector(rho1_start)
