@@ -200,9 +200,25 @@ def run_global(scenario, case, model, tr, F) -> Solution:
         r, _, st = nlp.solve(rho1, sg, stage=0, warm=True)
         res = _check(model, tr, F, r, scenario, margin, pts)
         stats["stage1_solve_s"] += st["solve_s"]
-        tried.append({"start": label, "start_N": score, "ipopt": verdict(st),
-                      "iterations": st["iterations"], "solve_s": st["solve_s"],
-                      "result_N": None if res is None else res[0]})
+        entry = {"start": label, "start_N": score, "ipopt": verdict(st), "iterations": st["iterations"],
+                 "solve_s": st["solve_s"], "result_N": None if res is None else res[0]}
+        if res is None or res[0] > score:
+            # the monotone update ended above its start's own force: again with IPOPT's adaptive one,
+            # kept if better (configs/spiral_opposite.yaml, 31 held, after the canonical frame's
+            # rounding: monotone 273 iterations to 288.10 N from the DP path's 275.98 N, adaptive
+            # 50 iterations to 268.67 N, the monotone update's value before the rounding)
+            r2, _, st2 = nlp.solve(rho1, sg, stage=0, warm=True, monotone=False)
+            res2 = _check(model, tr, F, r2, scenario, margin, pts)
+            stats["stage1_solve_s"] += st2["solve_s"]
+            first = {k: entry[k] for k in ("ipopt", "iterations", "solve_s", "result_N")}
+            if res2 is not None and (res is None or res2[0] < res[0]):
+                r, st, res = r2, st2, res2
+                entry.update(ipopt=verdict(st2), iterations=st2["iterations"], solve_s=st2["solve_s"],
+                             result_N=res2[0], monotone=first, update="adaptive")
+            else:
+                entry["adaptive"] = {"ipopt": verdict(st2), "iterations": st2["iterations"],
+                                     "solve_s": st2["solve_s"], "result_N": None if res2 is None else res2[0]}
+        tried.append(entry)
         if res:
             candidates.append((res[0], f"ipopt[{label}]", r, res[1]))
         solved.append(st["success"])
