@@ -655,3 +655,18 @@ def test_a_turned_figure_eight_gives_the_same_numbers(tmp_path, turn_deg, legs):
             assert getattr(x, k) == pytest.approx(getattr(y, k), rel=1e-9), (x.case, k)
         assert x.stats["stage2"]["iterations"] == y.stats["stage2"]["iterations"], x.case
         assert x.stats["lower_bound_N"] == pytest.approx(y.stats["lower_bound_N"], rel=1e-9), x.case
+
+
+def test_a_stage1_solve_that_ends_above_its_start_is_retried_with_the_adaptive_update():
+    """configs/spiral_opposite.yaml, 31 held, in the canonical frame: the monotone solve from the DP
+    path (275.98 N) ends at 288.10 N; the adaptive update from the same start reaches 268.67 N, and
+    it is kept. Without the retry the case kept the DP path's 275.98 N."""
+    import prpr_nlp
+
+    sc = prpr_nlp.load_scenario(prpr_nlp.configs_dir() / "spiral_opposite.yaml",
+                                solver={"lower_bound": False, "second_stage": "none"})
+    r = prpr_nlp.solve(sc, "global", ["31"])
+    (first, *_) = r.stats["starts"]
+    assert r.ok and first["update"] == "adaptive", first
+    assert first["monotone"]["result_N"] > first["start_N"] > first["result_N"]
+    assert r.max_force_N == pytest.approx(first["result_N"], rel=1e-9) and r.max_force_N < 270.0
