@@ -40,12 +40,14 @@ from .trajectory import Trajectory
 LEG1_DEG = 90.0
 
 #: Bits below each scale at which the inputs are rounded (:func:`steps`): positions against the
-#: base's side, forces against the largest force, step durations against the shortest step,
-#: tangents (unit vectors) and leg angles (degrees) absolutely.
+#: base's side, forces against the largest force, times against the duration (``time``) and never
+#: coarser than the shortest step allows (``step``), tangents (unit vectors) and leg angles
+#: (degrees) absolutely.
 #: The coarser the grid, the rarer a number whose two versions fall on either side of a midpoint:
-#: the odds per number are its rounding error over the step. The errors of forces, tangents and step
-#: durations follow those of the chords of a waypoint path (relative 1e-13 for chords of 4e-5 m at
-#: 0.03 m from the centre), those of positions the coordinates' own (1e-17 m).
+#: the odds per number are its rounding error over the step. The errors of forces and tangents follow
+#: those of the chords of a waypoint path (relative 1e-13 for chords of 4e-5 m at 0.03 m from the
+#: centre), those of times grow along it (sums of chords), those of positions are the coordinates'
+#: own (1e-17 m).
 BITS = {"length": 30, "force": 27, "time": 37, "step": 22, "tangent": 20, "angle_deg": 30}
 
 
