@@ -171,9 +171,10 @@ def same_run(doc, scenario) -> str | None:
     return None
 
 
-def verified_case(out: Path, entry: dict, scenario, tr, F, models: dict) -> CaseResult | None:
+def verified_case(out: Path, entry: dict, scenario, tr, F, models: dict, solved=None) -> CaseResult | None:
     """The finished case ``entry`` of a summary, if its CSV bears out every figure;
-    None (the case is run again) otherwise."""
+    None (the case is run again) otherwise. ``solved``: the ``(tr, F)`` a method of
+    ``CANONICAL_FRAME`` solved and reported (:func:`~prpr_nlp.model.frame.solved_inputs`)."""
     if entry_problem(entry) or entry["status"] in (INTERRUPTED, WORKER_DIED):
         return None
     try:
@@ -200,9 +201,7 @@ def verified_case(out: Path, entry: dict, scenario, tr, F, models: dict) -> Case
         models[spec.manipulator] = Model(scenario.manipulator.geometry, spec.manipulator)
     model = models[spec.manipulator]
     if spec.method in CANONICAL_FRAME:  # its CSV holds the rounded inputs it solved (model/frame.py)
-        if "solved_inputs" not in models:
-            models["solved_inputs"] = solved_inputs(scenario.manipulator.geometry, tr, F)[3:]
-        tr, F = models["solved_inputs"]
+        tr, F = solved if solved is not None else solved_inputs(scenario.manipulator.geometry, tr, F)[3:]
     rho1 = np.column_stack([steps["rho11_m"], steps["rho21_m"], steps["rho31_m"]])
     with np.errstate(all="ignore"):
         again = pose_table(model, tr, F, rho1)
@@ -236,8 +235,9 @@ def resumable(out: Path, scenario, doc: dict | None = None, tr=None, F=None) -> 
     tr = scenario.build_trajectory() if tr is None else tr
     F = scenario.build_wrench(tr) if F is None else F
     done, models = {}, {}
+    solved = solved_inputs(scenario.manipulator.geometry, tr, F)[3:]
     for entry in doc.get("cases", []):
-        res = verified_case(out, entry, scenario, tr, F, models)
+        res = verified_case(out, entry, scenario, tr, F, models, solved)
         if res is not None and res.case not in done:
             done[res.case] = res
     return done

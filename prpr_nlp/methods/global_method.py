@@ -39,6 +39,12 @@ from .stage2 import BUDGET_STATUSES, solve_stage2
 from .whole_trajectory import WholeTrajectoryNLP, verdict
 
 
+def _record(st, res) -> dict:
+    """What the stats keep of one IPOPT solve: its verdict, iterations, time and checked force."""
+    return {"ipopt": verdict(st), "iterations": st["iterations"], "solve_s": st["solve_s"],
+            "result_N": None if res is None else res[0]}
+
+
 def _unsuccessful(ipopt_status: str) -> str:
     """The case's status when no IPOPT solve succeeded but a feasible candidate is kept."""
     if ipopt_status in BUDGET_STATUSES:
@@ -100,8 +106,7 @@ def _refine(scenario, case, model, tr, F, nlp, force, label, rho1, sg, stats):
         nlp2 = _build(scenario, case, model, tr, F, extra)
         r, _, st = nlp2.solve(rho1, sg, stage=0, warm=True, monotone=True)
         res = _check(model, tr, F, r, scenario, margin, _points(nlp2))
-        entry.update(ipopt=verdict(st), iterations=st["iterations"], solve_s=st["solve_s"],
-                     build_s=nlp2.build_s, points=nlp2.n_segment_points, result_N=None if res is None else res[0])
+        entry.update(_record(st, res), build_s=nlp2.build_s, points=nlp2.n_segment_points)
         stats["stage1_solve_s"] += st["solve_s"]
         if res is None or not st["success"]:
             break  # keep the last verified solution (its NLP has fewer points)
@@ -148,9 +153,7 @@ def _segments(scenario, case, model, tr, F, segment_starts, poses_best, candidat
         r, _, st = nlp1.solve(r0, sg0, stage=0, warm=True, monotone=True)
         res = _check(model, tr, F, r, scenario, margin, pts1)
         stats["stage1_solve_s"] += st["solve_s"]
-        tried_seg.append({"start": lab, "start_N": score, "ipopt": verdict(st),
-                          "iterations": st["iterations"], "solve_s": st["solve_s"],
-                          "result_N": None if res is None else res[0]})
+        tried_seg.append({"start": lab, "start_N": score, **_record(st, res)})
         if res is not None and st["success"] and (found is None or res[0] < found[0]):
             found = (res[0], f"segments[{lab}]", r, res[1])
     stats["segments"] = {"starts": tried_seg, "build_s": nlp1.build_s, "poses_N": force,
@@ -200,8 +203,7 @@ def run_global(scenario, case, model, tr, F) -> Solution:
         r, _, st = nlp.solve(rho1, sg, stage=0, warm=True)
         res = _check(model, tr, F, r, scenario, margin, pts)
         stats["stage1_solve_s"] += st["solve_s"]
-        entry = {"start": label, "start_N": score, "ipopt": verdict(st), "iterations": st["iterations"],
-                 "solve_s": st["solve_s"], "result_N": None if res is None else res[0]}
+        entry = {"start": label, "start_N": score, **_record(st, res)}
         if res is None or res[0] > score:
             # the monotone update ended above its start's own force: again with IPOPT's adaptive one,
             # kept if better (configs/spiral_opposite.yaml, 31 held, after the canonical frame's
@@ -210,14 +212,11 @@ def run_global(scenario, case, model, tr, F) -> Solution:
             r2, _, st2 = nlp.solve(rho1, sg, stage=0, warm=True, monotone=False)
             res2 = _check(model, tr, F, r2, scenario, margin, pts)
             stats["stage1_solve_s"] += st2["solve_s"]
-            first = {k: entry[k] for k in ("ipopt", "iterations", "solve_s", "result_N")}
             if res2 is not None and (res is None or res2[0] < res[0]):
+                entry.update(_record(st2, res2), monotone=_record(st, res), update="adaptive")
                 r, st, res = r2, st2, res2
-                entry.update(ipopt=verdict(st2), iterations=st2["iterations"], solve_s=st2["solve_s"],
-                             result_N=res2[0], monotone=first, update="adaptive")
             else:
-                entry["adaptive"] = {"ipopt": verdict(st2), "iterations": st2["iterations"],
-                                     "solve_s": st2["solve_s"], "result_N": None if res2 is None else res2[0]}
+                entry["adaptive"] = _record(st2, res2)
         tried.append(entry)
         if res:
             candidates.append((res[0], f"ipopt[{label}]", r, res[1]))
