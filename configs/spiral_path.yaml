@@ -58,7 +58,7 @@ solver:
   stage2_max_iter: 2000         # global: IPOPT budget of stage 2
   segment_points: 1             # global: interior points per segment where |tau| <= t too (0: at the poses
                                 #   only, the paper's problem; docs/whole_trajectory_evidence.md)
-  segment_refine: 4             # global: passes adding a point at each segment's peak above t (with points)
+  segment_refine: 4             # global: passes adding points at each segment's peak above t (also alone)
   segment_tol: 0.002            # global: the relative excess a segment may have before it is refined
   lower_bound: true             # global: the problem without coupling between poses, in the stats
   bound_grid_m: 0.002           # global: its fine grid of the held lengths, around the DP grid's best points

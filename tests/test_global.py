@@ -293,6 +293,28 @@ def test_segments_and_refinement_bound_the_whole_path():
     assert r.max_force_N <= r.max_force_between_steps_N + 1e-9
 
 
+def test_refinement_alone_keeps_the_pass_of_lowest_force_along_the_path():
+    """``segment_points: 0`` with ``segment_refine``: no point on every segment, only at the peaks
+    of the segments above ``t`` (and REFINE_DENSE more there), pass after pass, from the poses'
+    optimum; the pass kept is the one of lowest force along the path (the passes' are not
+    monotone). The quickstart (101 poses of the whole spiral): the poses' optimum has 3,389 N
+    between two poses (docs/whole_trajectory_evidence.md, section 14)."""
+    from prpr_nlp import configs_dir, load_scenario, solve
+    sc = load_scenario(configs_dir() / "quickstart.yaml", solver={"segment_refine": 6})
+    r = solve(sc, "global", [])
+    st, slack, tol = r.stats, sc.solver["force_slack"], sc.solver["segment_tol"]
+    passes, kept = st["segment_refine"], st["segment_refine_kept"]
+    assert r.status == "ok" and "segments" not in st  # no uniform points
+    assert passes[0]["segments_above"] >= 1 and passes[0]["between_N"] > 2 * passes[0]["t_N"]
+    assert all(p["ipopt"] == "Solve_Succeeded" and p["points"] >= 4 for p in passes)
+    # every pass's path looked at, the lowest kept: the start's (the poses' optimum) or a pass's
+    paths = [passes[0]["between_N"]] + [p["after_N"] for p in passes]
+    assert 1 <= kept <= len(passes) and st["stage1_between_N"] == pytest.approx(min(paths), rel=1e-12)
+    assert paths[kept] == min(paths) and st["segment_points"] == passes[kept - 1]["points"]
+    assert st["stage1_between_N"] < 1.2 * st["stage1_N"]
+    assert r.max_force_between_steps_N <= st["stage1_between_N"] * (1 + slack) * (1 + tol) * (1 + 1e-9)
+
+
 @pytest.mark.parametrize("poses,parts", [(2, 1), (2, 3), (41, 2), (41, 5)])
 def test_subdivided_keeps_the_poses_and_interpolates_between_them(poses, parts):
     tr = S.from_dict(_short(41)).build_trajectory().subset(np.arange(poses))
@@ -564,15 +586,16 @@ def test_seed_lower_bound_is_below_a_known_point_of_its_relaxation():
 
 
 def test_table1_says_when_global_bounds_the_whole_path(tmp_path):
-    """With segment points, Table 1's global column is not the paper's (poses-only) problem: the
-    report says so; without them it does not."""
+    """With segment points, or the refinement alone, Table 1's global column is not the paper's
+    (poses-only) problem: the report says so; without them it does not."""
     import prpr_nlp
-    for points in (0, 1):
+    for points, passes in ((0, 0), (1, 0), (0, 2)):
         d = _short(41) | {"cases": [{"method": "global", "fixed": ["11", "21", "31"]}]}
-        d["solver"] = dict(d.get("solver", {}), segment_points=points, lower_bound=False)
-        prpr_nlp.run(S.from_dict(d), out=tmp_path / str(points))
-        said = "bounds the forces along the whole path" in (tmp_path / str(points) / "table1.md").read_text()
-        assert said == bool(points)
+        d["solver"] = dict(d.get("solver", {}), segment_points=points, segment_refine=passes, lower_bound=False)
+        out = tmp_path / f"{points}-{passes}"
+        prpr_nlp.run(S.from_dict(d), out=out)
+        said = "bounds the forces along the whole path" in (out / "table1.md").read_text()
+        assert said == bool(points or passes)
 
 
 def test_stage2_starts_from_the_cheapest_verified_candidate_within_its_cap():

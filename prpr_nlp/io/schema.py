@@ -183,8 +183,8 @@ SOLVER_KEYS = {
     "max_leg_swing_deg": (number(positive=True, hi=90.0), 90.0),
     # global: interior points per segment between poses where |tau| <= t too (0: at the poses only,
     # the paper's problem), and passes of mesh refinement adding a point at the peak of every
-    # segment whose between-pose force exceeds t by more than segment_tol (only with segment_points
-    # >= 1). segment_points default 0 (the paper's problem); with 1 and segment_refine 4
+    # segment whose between-pose force exceeds t by more than segment_tol (with segment_points 0,
+    # the points of the refinement alone). Both default 0 (the paper's problem); with 1 and segment_refine 4
     # (configs/spiral_path.yaml), every combination of the seed is bounded along the whole path within
     # 0.21 % of its force at the poses (none fixed: 250.35 N along the path, 249.83 N at the poses;
     # poses only: 264.1 N between poses), at 2.4 times the time (docs/whole_trajectory_evidence.md,

@@ -80,19 +80,32 @@ def _build(scenario, case, model, tr, F, extra=None, points: int | None = None) 
 REFINE_DENSE = 3
 
 
-def _refine(scenario, case, model, tr, F, nlp, force, label, rho1, sg, stats):
+def _refine(scenario, case, model, tr, F, nlp, force, label, rho1, sg, stats, lowest_path: bool = False):
     """Mesh refinement: while some segment's between-pose force (as
     :func:`~prpr_nlp.results.max_force_between_steps` finds it) exceeds ``t`` by more
     than ``segment_tol``, add a point at the peak of each such segment (and
     :data:`REFINE_DENSE` evenly spaced ones) and solve again, warm, from the last solution.
-    Returns the last NLP and its verified solution."""
+    Returns the last NLP and its verified solution; with ``lowest_path`` (the refinement alone,
+    no point on every segment), the one of lowest force along the path, the start's included
+    (``stats["segment_refine_kept"]``: the passes behind it)."""
     s = GlobalSettings.of(scenario)
     margin = s.guard_margin
     passes, extra = [], (np.zeros(0, int), np.zeros(0))
-    for _ in range(s.segment_refine):
+    best = None
+    for i in range(s.segment_refine + lowest_path):  # with lowest_path, a last look at the last pass's path
         t0 = time.perf_counter()
         peak, u, _ = segment_peaks(model, tr, F, rho1, s.between_step_samples)
         _CHECK_TIME[0] += time.perf_counter() - t0
+        if lowest_path:
+            # the passes' paths are not monotone: a pinned peak moves to the next segment, and a
+            # solve may walk to a worse basin (seen: configs/spiral_opposite.yaml, nothing held,
+            # 277.9 -> 276.6 -> 294.7 N; the seed, nothing held, 265.8 -> 266.4 -> 262.5 N)
+            if passes:
+                passes[-1]["after_N"] = float(peak.max())
+            if best is None or peak.max() < best[0]:
+                best = (peak.max(), len(passes), nlp, force, label, rho1, sg)
+            if i == s.segment_refine:
+                break
         bad = np.flatnonzero(peak > force * (1 + s.segment_tol))
         entry = {"t_N": force, "between_N": float(peak.max()), "segments_above": int(bad.size)}
         passes.append(entry)
@@ -112,7 +125,16 @@ def _refine(scenario, case, model, tr, F, nlp, force, label, rho1, sg, stats):
             break  # keep the last verified solution (its NLP has fewer points)
         nlp, force, label, rho1, sg = nlp2, res[0], f"refined[{label}]", r, res[1]
     stats["segment_refine"] = passes
+    if lowest_path and best is not None:
+        _, stats["segment_refine_kept"], nlp, force, label, rho1, sg = best
     return nlp, force, label, rho1, sg
+
+
+def _best_start(scenario, model, tr, F, nlp, candidates) -> float:
+    """The best start's force measured at ``nlp``'s points too (stage 2's cap; inf if none passes)."""
+    margin = GlobalSettings.of(scenario).guard_margin
+    return min((c[0] for c in (_check(model, tr, F, c[2], scenario, margin, _points(nlp))
+                               for c in candidates if not c[1].startswith("ipopt[")) if c), default=np.inf)
 
 
 def canonical_wrench(F) -> np.ndarray:
@@ -163,10 +185,8 @@ def _segments(scenario, case, model, tr, F, segment_starts, poses_best, candidat
     nlp, (force, label, rho1, sg) = nlp1, found
     if s.segment_refine:
         nlp, force, label, rho1, sg = _refine(scenario, case, model, tr, F, nlp, force, label, rho1, sg, stats)
-    best_start = min((c[0] for c in (_check(model, tr, F, c[2], scenario, margin, _points(nlp))
-                                     for c in candidates if not c[1].startswith("ipopt[")) if c), default=np.inf)
     stats["segment_points"] = nlp.n_segment_points
-    return nlp, force, label, rho1, sg, best_start
+    return nlp, force, label, rho1, sg, _best_start(scenario, model, tr, F, nlp, candidates)
 
 
 def run_global(scenario, case, model, tr, F) -> Solution:
@@ -238,6 +258,12 @@ def run_global(scenario, case, model, tr, F) -> Solution:
             nlp, force, label, rho1, sg, best_start = seg
             # the sizes of the NLP kept, with its points (n_variables and n_constraints: the poses')
             stats["segments"].update(n_variables=nlp.n_w, n_constraints=nlp.n_g)
+    elif s.segment_refine:
+        nlp, force, label, rho1, sg = _refine(scenario, case, model, tr, F, nlp, force, label, rho1, sg, stats,
+                                              lowest_path=True)
+        if nlp.n_segment_points:
+            best_start = _best_start(scenario, model, tr, F, nlp, candidates)
+        stats["segment_points"] = nlp.n_segment_points
     kept = next((i for i, x in enumerate(tried) if f"ipopt[{x['start']}]" == label), None)
     if kept is not None and not solved[kept]:
         # the kept solution is the last iterate of a solve IPOPT did not finish: say so, even if another converged

@@ -15,6 +15,13 @@ from ..io.files import atomic_write_text
 from .paper import TABLE1, differences_from_seed
 
 
+def _path_setting(solver: dict) -> str:
+    """How method ``global`` bounds the path in this scenario (``""``: at the poses only)."""
+    points, passes = solver.get("segment_points", 0), solver.get("segment_refine", 0)
+    if points:
+        return f"`solver.segment_points: {points}`" + (f", `segment_refine: {passes}`" if passes else "")
+    return f"`solver.segment_refine: {passes}`, points only where a pass adds them" if passes else ""
+
 def _fmt(v, nd=1):
     """A figure to ``nd`` decimals; from 1e6 on (a singularity crossed between poses) in powers of ten."""
     return "–" if v is None else f"{v:.{nd}f}" if abs(v) < 1e6 else f"{v:.2e}"
@@ -80,10 +87,10 @@ def table1_markdown(summary: dict) -> str:
              "summary.json.", "",
              *([f"**This scenario is not the paper's case study** (it differs in {differs}): the paper's "
                 "columns are printed for reference and do not compare with the others.", ""] if differs else []),
-             *([f"Method `global` here bounds the forces along the whole path (`solver.segment_points: "
-                f"{points}`), not only at the poses as the paper's problem does: its force at the poses may be "
-                "above the poses-only optimum's, its between-steps force is what it bounds.", ""]
-               if has_global and (points := summary["scenario"].get("solver", {}).get("segment_points", 0)) else []),
+             *([f"Method `global` here bounds the forces along the whole path ({bounded}), not only at the "
+                "poses as the paper's problem does: its force at the poses may be above the poses-only "
+                "optimum's, its between-steps force is what it bounds.", ""]
+               if has_global and (bounded := _path_setting(summary["scenario"].get("solver", {}))) else []),
              "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for label, fixed, start, pN, pred, pJ in TABLE1:
         row = [label, "Not applicable" if start is None else ", ".join(f"{x:.3f}" for x in start),
