@@ -62,3 +62,4 @@ solver:
   segment_tol: 0.002            # global: the relative excess a segment may have before it is refined
   lower_bound: true             # global: the problem without coupling between poses, in the stats
   bound_grid_m: 0.002           # global: its fine grid of the held lengths, around the DP grid's best points
+  certify_bound: false          # global: also prove a lower bound of it (slower with held lengths)

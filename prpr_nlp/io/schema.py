@@ -198,6 +198,10 @@ SOLVER_KEYS = {
     # value moves steeply with them (seed, 11 and 31 held: 395.65 N on the 14 mm grid, 373.48 N
     # on 2 mm; the reported bound was 387.31 N, above a point of the relaxation)
     "bound_grid_m": (number(positive=True, hi=0.1), 0.002),
+    # global: prove a lower bound of the same relaxation by branch and bound on the base lengths
+    # (stats certified_bound_N, certified_gap; methods/certificate.py): seconds with none held, a
+    # minute or more with held lengths (docs/whole_trajectory_evidence.md, section 15)
+    "certify_bound": (boolean, False),
     # keep the sign of det(J2) in every PPMP step, |det(J2)| >= guard_margin
     "singularity_guard": (boolean, False),
     "guard_margin": (number(positive=True, hi=1.0), 0.002),

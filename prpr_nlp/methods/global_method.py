@@ -299,5 +299,7 @@ def run_global(scenario, case, model, tr, F) -> Solution:
         result = max_force(pose_table(model, tr, F, rho1))
         stats["lower_bound_N"] = bound
         stats["gap"] = None if bound is None else (result - bound) / result
+        if stats.get("certified_bound_N") is not None:
+            stats["certified_gap"] = (result - stats["certified_bound_N"]) / result
     stats["checks_s"] = _CHECK_TIME[0]
     return Solution(rho1=rho1, status=status, message=message, stats=stats)

@@ -15,6 +15,7 @@ import numpy as np
 from ..evaluation.feasibility import feasibility_violation
 from ..evaluation.metrics import actuator_arrays, max_force, pose_table
 from ..model.combinations import free_indices
+from .certificate import CELLS, TOL, certified_bound
 from .relaxation import best_point, pose_values
 from .settings import GlobalSettings
 from .whole_trajectory import WholeTrajectoryNLP, verdict
@@ -135,4 +136,23 @@ def lower_bound(scenario, case, model, tr, F, stats, result=None, known=()):
     bound = None if not vals or None in vals else min(vals)
     stats["lower_bound"] = {"grid_m": s.dp_grid_m, "bound_grid_m": s.bound_grid_m, "window_points": BOUND_WINDOW_POINTS,
                             "grid_s": grid_s, "signs": per_sign, "s": time.perf_counter() - t0}
+    if s.certify_bound:
+        stats["certified_bound_N"] = _certify(model, tr, F, case.fixed, (lo, hi), margin, s.dp_grid_m, stats)
     return bound
+
+
+def _certify(model, tr, F, fixed, stroke, margin, coarse, stats):
+    """The proved bound of the relaxation (:func:`~prpr_nlp.methods.certificate.certified_bound`), both
+    signs of det(J2) (a sign without a point of it is proved empty: +inf); ``stats["lower_bound"]
+    ["certified"]`` says how. None if the model's columns are not of the form it assumes."""
+    t0 = time.perf_counter()
+    out = {"cells": CELLS, "tol": TOL, "signs": {}}
+    try:
+        for sg in (1.0, -1.0):
+            out["signs"]["+" if sg > 0 else "-"] = certified_bound(model, tr, F, fixed, stroke, margin - 1e-6, sg,
+                                                                     coarse)
+    except ArithmeticError as exc:
+        out["error"] = str(exc)
+    out["s"] = time.perf_counter() - t0
+    stats["lower_bound"]["certified"] = out
+    return None if "error" in out else min(v["N"] for v in out["signs"].values())

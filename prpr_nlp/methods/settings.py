@@ -69,6 +69,7 @@ class GlobalSettings:
     segment_tol: float  # relative excess a segment may have before it is refined
     lower_bound: bool  # compute the uncoupled lower bound
     bound_grid_m: float  # the lower bound's fine grid of the held lengths
+    certify_bound: bool  # prove a lower bound of the relaxation (methods/certificate.py)
     threads: int  # parallel evaluations (0: automatic)
 
     @classmethod

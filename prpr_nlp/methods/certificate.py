@@ -1,0 +1,275 @@
+"""A certified lower bound of the relaxation: branch and bound on the base lengths (issue 13, section 4).
+
+The relaxation of :mod:`~prpr_nlp.methods.lower_bound` drops the coupling between poses; at a subset
+``S`` of the poses its value is ``min_h max_(k in S) m_k(h)``, ``m_k(h)`` pose k's least largest force
+over its free base lengths with the held ones at ``h``, and it is at most the NLP's. The grid search
+and IPOPT find values of points of it: upper estimates of that minimum. Here a lower one, proved.
+
+Leg i depends on ``rho_i1`` alone. Its column of ``J2^T`` is ``c_i = M_i n_i2``, with ``n_i2`` the unit
+vector of the distal leg and ``M_i`` constant at a pose (the force ``n_i2`` and its moment about
+the platform's point); ``M_i`` is read from the model's columns at two lengths and checked at every
+tabled one. As ``A_i`` slides along its side, ``n_i2`` turns monotonically, so over an interval of
+``rho_i1`` it stays on the arc between its ends. For any ``w``, ``w . F = sum_i tau2_i (w . c_i)``
+(Eq. 2), so
+
+    max_i |tau2_i| >= |w . F| / sum_i max_(n on arc_i) |(M_i^T w) . n|,
+
+and the maximum over an arc is exact. With ``w`` a row of ``C^-1`` at the box's centre (``C`` the
+three columns), the bound tends to the centre's ``|tau2_j|`` as the box shrinks. ``|tau1_i| = |a_i|
+|tau2_i| <= |tau2_i|`` (Eq. 4), so it bounds the largest of the six forces. A box is dropped where a
+distal length leaves its stroke everywhere in it, where ``s det(J2)`` stays below the margin
+everywhere in it (interval arithmetic on ``c1 . (c2 x c3)``), or where its bound reaches a value found
+at a box's centre. What is left, split down to the tables' cells, bounds every point below: the
+certificate holds for continuous base lengths, not only for tabled ones.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..model.combinations import free_indices
+
+#: Cells of the tables of each leg over the stroke (a power of two: boxes are split in halves).
+CELLS = 4096
+#: A box is split while its bound is below the best value found by more than this (relative).
+TOL = 2e-3
+#: Pieces each free length's stroke is cut into before the branch and bound starts halving.
+FIRST_CUTS = 16
+#: Boxes evaluated by one branch and bound at most; past it, the boxes left are leaves.
+MAX_BOXES = 400_000
+
+
+def _wrap(a):
+    return (a + np.pi) % (2 * np.pi) - np.pi
+
+
+class PoseTables:
+    """Per pose of ``poses`` and leg, on ``CELLS + 1`` lengths over the stroke, from the model:
+    the columns' matrices ``M`` (k, leg, 3, 2), the unwrapped angle ``theta`` of ``n_i2``, the
+    columns ``c``, ``a_i``, ``rho_i2``, and the points ``A_i`` and ``B_i``."""
+
+    def __init__(self, model, tr, F, poses, stroke):
+        self.poses, self.F = np.asarray(poses), np.asarray(F)[poses]
+        self.g = np.linspace(*stroke, CELLS + 1)
+        K, n = self.poses.size, self.g.size
+        rep = lambda X: np.repeat(np.asarray(X)[poses], n, axis=0)  # noqa: E731
+        ev = model.evaluate(rep(tr.P), rep(tr.phi), np.tile(self.g[:, None], (K, 3)), rep(F))
+        self.c = ev["J2T"].reshape(K, n, 3, 3).transpose(0, 1, 3, 2)  # [k, x, leg, row]
+        d = (ev["B"] - ev["A"]).reshape(K, n, 2, 3).transpose(0, 1, 3, 2)  # [k, x, leg, xy]
+        self.rho2 = np.linalg.norm(d, axis=-1)
+        nv = d / self.rho2[..., None]
+        self.A = ev["A"].reshape(K, n, 2, 3).transpose(0, 1, 3, 2)
+        self.B = ev["B"].reshape(K, n, 2, 3).transpose(0, 1, 3, 2)[:, 0]  # [k, leg, xy]: B_i is the pose's
+        self.a = ev["a_diag"].reshape(K, n, 3)
+        # c = M n: M from the two ends, then checked at every length (else no certificate)
+        Nab = np.stack([nv[:, 0], nv[:, -1]], axis=-1)  # [k, leg, xy, 2]
+        Cab = np.stack([self.c[:, 0], self.c[:, -1]], axis=-1)  # [k, leg, row, 2]
+        self.M = Cab @ np.linalg.inv(Nab)  # [k, leg, 3, 2]
+        resid = np.abs(np.einsum("kirs,kxis->kxir", self.M, nv) - self.c).max()
+        if not resid <= 1e-9 * max(1.0, np.abs(self.c).max()):
+            raise ArithmeticError(f"a leg's column is not M n_i2 at a pose (residual {resid:.3g})")
+        step = _wrap(np.diff(np.arctan2(nv[..., 1], nv[..., 0]), axis=1))  # [k, x-1, leg]
+        if np.any(np.abs(step) >= np.pi / 2):
+            raise ArithmeticError("n_i2 turns by 90 degrees or more within one cell")
+        self.theta = np.concatenate([np.arctan2(nv[:, :1, :, 1], nv[:, :1, :, 0]),
+                                     np.arctan2(nv[:, :1, :, 1], nv[:, :1, :, 0]) + np.cumsum(step, axis=1)], axis=1)
+        # a leg's direction is monotone along its side unless B_i is on the side's line: checked per cell
+        self.monotone = np.concatenate([np.ones((K, 1, 3), bool), np.sign(step[:, 1:]) * np.sign(step[:, :-1]) >= 0],
+                                       axis=1) if n > 2 else np.ones((K, n - 1, 3), bool)
+
+
+def _arc_abs_max(g, t1, t2):
+    """``max |g . (cos t, sin t)|`` over ``t`` in ``[t1, t2]`` (``t1 <= t2``), exactly."""
+    r, ph = np.hypot(g[..., 0], g[..., 1]), np.arctan2(g[..., 1], g[..., 0])
+    hit = np.ceil((t1 - ph) / np.pi) <= np.floor((t2 - ph) / np.pi)
+    return r * np.where(hit, 1.0, np.maximum(np.abs(np.cos(t1 - ph)), np.abs(np.cos(t2 - ph))))
+
+
+def _arc_range(m, t1, t2):
+    """The range of ``m . (cos t, sin t)`` over ``[t1, t2]``, exactly: (lo, hi)."""
+    r, ph = np.hypot(m[..., 0], m[..., 1]), np.arctan2(m[..., 1], m[..., 0])
+    top = np.ceil((t1 - ph) / (2 * np.pi)) <= np.floor((t2 - ph) / (2 * np.pi))
+    bot = np.ceil((t1 - ph - np.pi) / (2 * np.pi)) <= np.floor((t2 - ph - np.pi) / (2 * np.pi))
+    e1, e2 = r * np.cos(t1 - ph), r * np.cos(t2 - ph)
+    return np.where(bot, -r, np.minimum(e1, e2)), np.where(top, r, np.maximum(e1, e2))
+
+
+def _imul(a, b):
+    p = np.stack([a[0] * b[0], a[0] * b[1], a[1] * b[0], a[1] * b[1]])
+    return p.min(axis=0), p.max(axis=0)
+
+
+def _isub(a, b):
+    return a[0] - b[1], a[1] - b[0]
+
+
+def _iadd(*xs):
+    return sum(x[0] for x in xs), sum(x[1] for x in xs)
+
+
+def _evaluate(tab, k, boxes, sign, margin, stroke):
+    """For boxes (B, 3, 2) of cell indices at pose ``k``: each one's lower bound (+inf when it
+    is dropped) and the cost at its centre (+inf when the centre is infeasible)."""
+    lo_i, hi_i = boxes[..., 0], boxes[..., 1]  # (B, 3): index of the lengths at the ends
+    legs = np.arange(3)
+    t_a, t_b = tab.theta[k, lo_i, legs], tab.theta[k, hi_i, legs]
+    t1, t2 = np.minimum(t_a, t_b), np.maximum(t_a, t_b)
+    # a leg whose direction is not monotone in the box (B_i on its side's line): any direction
+    cum = np.concatenate([np.zeros((1, 3), int), np.cumsum(~tab.monotone[k], axis=0)])
+    wild = cum[hi_i, legs] - cum[lo_i + 1, legs] > 0 if CELLS > 1 else np.zeros_like(t1, bool)
+    t2 = np.where(wild, t1 + 2 * np.pi, t2)
+    # distal strokes: the largest distance at an end, the least to the segment of A_i
+    A1, A2, B = tab.A[k, lo_i, legs], tab.A[k, hi_i, legs], tab.B[k][None]
+    seg = A2 - A1
+    u = np.clip(np.einsum("bix,bix->bi", B - A1, seg) / np.maximum(np.einsum("bix,bix->bi", seg, seg), 1e-300), 0, 1)
+    dmin = np.linalg.norm(A1 + u[..., None] * seg - B, axis=-1)
+    dmax = np.maximum(tab.rho2[k, lo_i, legs], tab.rho2[k, hi_i, legs])
+    out = np.any((dmax < stroke[0]) | (dmin > stroke[1]), axis=1)
+    # the sign's margin: an enclosure of det = c1 . (c2 x c3)
+    M = tab.M[k]  # (leg, 3, 2)
+    c = [[_arc_range(M[i, r][None], t1[:, i], t2[:, i]) for r in range(3)] for i in range(3)]
+    x23 = [_isub(_imul(c[1][1], c[2][2]), _imul(c[1][2], c[2][1])),
+           _isub(_imul(c[1][2], c[2][0]), _imul(c[1][0], c[2][2])),
+           _isub(_imul(c[1][0], c[2][1]), _imul(c[1][1], c[2][0]))]
+    det = _iadd(*[_imul(c[0][r], x23[r]) for r in range(3)])
+    out |= (det[1] < margin) if sign > 0 else (-det[0] < margin)
+    # the centre: its columns, forces and feasibility
+    mid = (lo_i + hi_i) // 2
+    C = np.stack([tab.c[k, mid[:, i], i] for i in range(3)], axis=-1)  # (B, row, leg)
+    with np.errstate(all="ignore"):
+        Ci = np.linalg.inv(np.where(np.abs(np.linalg.det(C))[:, None, None] > 1e-300, C, np.eye(3)))
+        tau2 = Ci @ tab.F[k]
+        det_c = np.linalg.det(C)
+        a = tab.a[k, mid, legs]
+        cost = np.max(np.maximum(1.0, np.abs(a)) * np.abs(tau2), axis=1)
+        ok = (np.all((tab.rho2[k, mid, legs] >= stroke[0]) & (tab.rho2[k, mid, legs] <= stroke[1]), axis=1)
+              & (sign * det_c >= margin))
+        value = np.where(ok, cost, np.inf)
+        # the bound: w = row j of C^-1, g_i = M_i^T w, max over the arcs of |g_i . n|
+        lb = np.zeros(len(boxes))
+        for j in range(3):
+            w = Ci[:, j, :]  # (B, 3)
+            den = sum(_arc_abs_max(np.einsum("rs,br->bs", M[i], w), t1[:, i], t2[:, i]) for i in range(3))
+            lb = np.maximum(lb, np.abs(w @ tab.F[k]) / den)
+    lb = np.where(np.isfinite(lb), lb, 0.0)
+    return np.where(out, np.inf, lb), value
+
+
+def pose_minimum(tab, k, sign, margin, stroke, held_cells: dict, free, tol=TOL, max_boxes=MAX_BOXES,
+                 stop_above=np.inf, min_width: int = 1):
+    """Branch and bound at pose ``k``: ``(lower, upper)`` on ``min`` of the largest force over the free
+    lengths (whole stroke), the held legs within their cell intervals ``held_cells`` (leg -> (i0, i1)).
+    ``upper`` is a value at a box's centre (+inf if none is feasible), ``best`` its base lengths
+    (None if none); ``lower`` a proved bound: ``(lower, upper, best)``.
+    Stops once ``lower`` is above ``stop_above`` (the caller needs no more). A free length's interval
+    is not split below ``min_width`` cells (the held ones' width: finer buys no tighter bound)."""
+    # the first boxes: each free length's stroke cut in FIRST_CUTS (fewer rounds of Python, same boxes)
+    cuts = np.linspace(0, CELLS, FIRST_CUTS + 1).astype(int)
+    axes = [np.array([held_cells[i]]) if i not in free else np.column_stack([cuts[:-1], cuts[1:]]) for i in range(3)]
+    mesh = np.meshgrid(*[np.arange(len(a)) for a in axes], indexing="ij")
+    boxes = np.stack([axes[i][mesh[i].ravel()] for i in range(3)], axis=1)  # (B, 3, 2)
+    upper, floor, seen, best = np.inf, np.inf, 0, None
+    while boxes.size:
+        lb, val = _evaluate(tab, k, boxes, sign, margin, stroke)
+        seen += len(boxes)
+        if val.min() < upper:
+            upper, best = float(val.min()), tab.g[(boxes[np.argmin(val), :, 0] + boxes[np.argmin(val), :, 1]) // 2]
+        width = boxes[..., 1] - boxes[..., 0]
+        split = (lb < upper * (1 - tol)) & (width[:, free].max(axis=1, initial=0) > max(1, min_width))
+        if seen >= max_boxes:
+            split[:] = False
+        floor = min(floor, float(lb[~split].min(initial=np.inf)))
+        if min(floor, float(lb[split].min(initial=np.inf))) > stop_above:  # every box left is above it
+            return min(floor, float(lb[split].min(initial=np.inf)), upper), upper, best
+        boxes = boxes[split]
+        if not boxes.size:
+            break
+        w = boxes[..., 1] - boxes[..., 0]
+        w[:, [i for i in range(3) if i not in free]] = -1
+        leg = np.argmax(w, axis=1)
+        lo_half, hi_half = boxes.copy(), boxes.copy()
+        r = np.arange(len(boxes))
+        m = (boxes[r, leg, 0] + boxes[r, leg, 1]) // 2
+        lo_half[r, leg, 1] = m
+        hi_half[r, leg, 0] = m
+        boxes = np.concatenate([lo_half, hi_half])
+    return min(floor, upper), upper, best
+
+
+#: Poses whose own bound is computed for a box of held lengths: the largest grid values there.
+TOP_POSES = 4
+#: Poses at most whose own bound is computed for one box of held lengths.
+MAX_POSES = 32
+#: The outer branch and bound's tolerance by the number of held lengths: with two or three, the
+#: held lengths' boxes within 0.2 % of the best value fill an area or a volume (seed, 11 and 21
+#: held: 2,000 boxes did not close it).
+HELD_TOL = {0: TOL, 1: TOL, 2: 1e-2, 3: 1e-2}
+#: Boxes of held lengths at most in one branch and bound.
+MAX_HELD_BOXES = 2_000
+
+
+def certified_bound(model, tr, F, fixed, stroke, margin, sign, coarse, tol=TOL, max_boxes=MAX_BOXES,
+                    held_tol=None):
+    """A proved lower bound of the relaxation over every pose for ``sign``, ``min_h max_k m_k(h)``,
+    and a value of a point of it: ``{"N", "upper_N", "boxes", "poses"}``.
+
+    Any subset of the poses gives a lower bound; for a box of held lengths the subset is the
+    :data:`TOP_POSES` poses of largest grid value (free lengths on the ``coarse`` grid) at its
+    centre, so that as the box shrinks its bound tends to the relaxation's value there. The upper
+    value is the largest, over every pose, of those poses' best centres and the others' grid values.
+    Without held lengths one box: the poses are independent."""
+    from .relaxation import pose_values
+
+    free = free_indices(fixed)
+    held = [i for i in range(3) if i not in free]
+    held_tol = HELD_TOL[len(held)] if held_tol is None else held_tol
+    g = np.linspace(*stroke, CELLS + 1)
+    tables = {}
+
+    def table(k):
+        if k not in tables:
+            tables[k] = PoseTables(model, tr, F, [k], stroke)
+        return tables[k]
+
+    boxes = [tuple((0, CELLS) for _ in held)]
+    upper, floor, seen, used, weakest, upper_h = np.inf, np.inf, 0, set(), None, None
+    while boxes and seen < MAX_HELD_BOXES:
+        nxt = []
+        for hb in boxes:
+            seen += 1
+            cells = dict(zip(held, hb))
+            h_c = np.array([g[(a + b) // 2] for a, b in hb])
+            vals = pose_values(model, tr, F, fixed, stroke, margin, coarse, h_c, sign)
+            order = np.argsort(-vals, kind="stable")
+            # poses in decreasing grid value, while one may still raise the box's bound: a pose's own
+            # bound is at most its grid value (a value of a point), so one below the bound cannot
+            lows, ups, done = [0.0], [], []
+            finest = not held or max(b - a for a, b in hb) <= 1  # a cell: every pose that may raise it
+            for k in order if finest else order[:MAX_POSES]:
+                if len(done) >= TOP_POSES and vals[k] <= max(lows) * (1 + tol):
+                    break
+                lo_k, up_k, _ = pose_minimum(table(int(k)), 0, sign, margin, stroke, cells, free, tol, max_boxes,
+                                             stop_above=upper, min_width=min(b - a for a, b in hb) if held else 1)
+                lows.append(lo_k)
+                ups.append(up_k)
+                done.append(int(k))
+                used.add(int(k))
+                if lo_k > upper:
+                    break
+            lb = max(lows)
+            if lb <= upper:  # the held lengths at this box's centre: a point of the relaxation
+                at = max(max(ups), float(np.delete(vals, done).max(initial=-np.inf)))
+                if at < upper:
+                    upper, upper_h = at, h_c.tolist()
+            widest = max(range(len(held)), key=lambda q: hb[q][1] - hb[q][0]) if held else None
+            if held and lb < upper * (1 - held_tol) and hb[widest][1] - hb[widest][0] > 1:
+                m = (hb[widest][0] + hb[widest][1]) // 2
+                for part in ((hb[widest][0], m), (m, hb[widest][1])):
+                    nxt.append(hb[:widest] + (part,) + hb[widest + 1:])
+            elif lb < floor:
+                floor, weakest = lb, [float(g[(a + b) // 2]) for a, b in hb]
+        boxes = nxt
+    for hb in boxes:  # the budget spent: the boxes left count with their parents' bounds (0: unknown)
+        floor = min(floor, 0.0)
+    return {"N": min(floor, upper), "upper_N": upper, "boxes": seen, "poses": len(used),
+            "weakest_h_m": weakest, "upper_h_m": upper_h}
