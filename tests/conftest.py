@@ -24,6 +24,16 @@ def spiral_dict(poses=None, **sections):
     return d
 
 
+
+def model_costs(model, tr, F, j, points, stroke=(0.01, 0.29)):
+    """The model's own largest |tau| (+inf off the distal stroke) and det(J2) at pose ``j`` for base
+    lengths ``points`` (3, M): the reference the relaxation's tables and the certificate are checked against."""
+    from prpr_nlp.methods.dp_initialiser import cost_function
+    m = points.shape[1]
+    f = cost_function(model, stroke).map(m)
+    c, d = f(points, np.repeat(tr.P[j][:, None], m, 1), tr.phi[j], np.repeat(F[j][:, None], m, 1))
+    return np.asarray(c).ravel(), np.asarray(d).ravel()
+
 def write_yaml(path, d):
     Path(path).write_text(yaml.safe_dump(d, sort_keys=False))
     return path

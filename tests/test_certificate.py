@@ -4,11 +4,10 @@ relaxation the model evaluates, near its best and anywhere, and tight."""
 import numpy as np
 import pytest
 
-from conftest import spiral_dict
+from conftest import model_costs, spiral_dict
 from prpr_nlp import api
 from prpr_nlp.io import scenario as S
 from prpr_nlp.methods import certificate as cert
-from prpr_nlp.methods.dp_initialiser import cost_function
 from prpr_nlp.methods.relaxation import best_point
 from prpr_nlp.model import Model
 
@@ -29,14 +28,6 @@ def seed41():
     return Model(sc.manipulator.geometry), tr, np.asarray(sc.build_wrench(tr), float)
 
 
-def _model_costs(model, tr, F, j, points):
-    """The model's largest |tau| (+inf off the distal stroke) and det(J2) at pose ``j``, base lengths (3, M)."""
-    m = points.shape[1]
-    f = cost_function(model, STROKE).map(m)
-    c, d = f(points, np.repeat(tr.P[j][:, None], m, 1), tr.phi[j], np.repeat(F[j][:, None], m, 1))
-    return np.asarray(c).ravel(), np.asarray(d).ravel()
-
-
 @pytest.mark.parametrize("j,sign", [(0, 1.0), (20, 1.0), (40, -1.0)])
 def test_a_pose_bound_is_below_every_point_near_its_best_and_anywhere(seed41, j, sign):
     model, tr, F = seed41
@@ -45,7 +36,7 @@ def test_a_pose_bound_is_below_every_point_near_its_best_and_anywhere(seed41, j,
     rng = np.random.default_rng(j)
     near = np.clip(best[:, None] + rng.uniform(-0.003, 0.003, (3, 30_000)), *STROKE)
     anywhere = rng.uniform(*STROKE, (3, 30_000))
-    c, det = _model_costs(model, tr, F, j, np.hstack([near, anywhere, best[:, None]]))
+    c, det = model_costs(model, tr, F, j, np.hstack([near, anywhere, best[:, None]]))
     ok = np.isfinite(c) & (sign * det >= MARGIN)
     assert ok[:30_000].mean() > 0.5  # the samples near the best are mostly feasible: they test the bound there
     assert c[ok].min() >= lower * (1 - 1e-12)
@@ -68,7 +59,7 @@ def test_a_held_bound_is_below_the_relaxations_grid_point_and_close_to_it(seed41
         pts = np.vstack([x1.ravel(), x2.ravel(), np.full(x1.size, h)])
         worst = 0.0
         for j in range(tr.n_poses):
-            c, det = _model_costs(model, tr, F, j, pts)
+            c, det = model_costs(model, tr, F, j, pts)
             worst = max(worst, np.where(det >= MARGIN, c, np.inf).min())
         assert worst >= r["N"] * (1 - 1e-12), (h, worst, r["N"])
 

@@ -3,10 +3,9 @@
 import numpy as np
 import pytest
 
-from conftest import spiral_dict
+from conftest import model_costs, spiral_dict
 from prpr_nlp.io import scenario as S
 from prpr_nlp.methods import relaxation as rx
-from prpr_nlp.methods.dp_initialiser import cost_function
 from prpr_nlp.model import Model
 
 STROKE = (0.01, 0.29)
@@ -22,14 +21,6 @@ def seed41():
     return Model(sc.manipulator.geometry), tr, np.asarray(sc.build_wrench(tr), float)
 
 
-def _model_costs(model, tr, F, j, points):
-    """The model's own largest |tau| and det(J2) at pose ``j`` for base lengths ``points`` (3, M)."""
-    m = points.shape[1]
-    f = cost_function(model, STROKE).map(m)
-    c, d = f(points, np.repeat(tr.P[j][:, None], m, 1), tr.phi[j], np.repeat(F[j][:, None], m, 1))
-    return np.asarray(c).ravel(), np.asarray(d).ravel()
-
-
 def test_leg_tables_give_the_models_statics_on_uneven_grids(seed41):
     """Each leg on a grid of its own (3, 5 and 4 values), several poses at once: the costs and
     det(J2) equal the model's at every grid point (indices into the tables, batched poses)."""
@@ -41,7 +32,7 @@ def test_leg_tables_give_the_models_statics_on_uneven_grids(seed41):
     assert c.shape == det.shape == (3, 3, 5, 4)
     pts = np.array(np.meshgrid(*values, indexing="ij")).reshape(3, -1)
     for p, j in enumerate(poses):
-        c0, d0 = _model_costs(model, tr, F, j, pts)
+        c0, d0 = model_costs(model, tr, F, j, pts)
         fin = np.isfinite(c0)
         assert fin.any() and np.array_equal(fin, np.isfinite(c[p].ravel()))
         np.testing.assert_allclose(c[p].ravel()[fin], c0[fin], rtol=1e-9)
@@ -61,7 +52,7 @@ def test_held_table_is_the_max_over_poses_of_each_poses_min(seed41, fixed):
     keys = np.ravel_multi_index(tuple(np.searchsorted(g, pts[i]) for i in held), (6,) * len(held))
     brute = {s: np.full(6 ** len(held), -np.inf) for s in (1.0, -1.0)}
     for j in poses:
-        c, d = _model_costs(model, tr, F, j, pts)
+        c, d = model_costs(model, tr, F, j, pts)
         for s in brute:
             cs = np.where(s * d >= MARGIN, c, np.inf)
             m = np.full(brute[s].size, np.inf)
@@ -103,7 +94,7 @@ def test_best_point_is_a_point_of_the_relaxation_below_the_grids(seed41, fixed):
         assert value <= Rc[s].min() * (1 + 1e-12) and value <= Rf[s].min() * (1 + 1e-12)
         np.testing.assert_array_equal(x[:, held], np.tile(h, (tr.n_poses, 1)))
         assert np.isin(x[:, free], np.union1d(gc, gf)).all()
-        c, d = (np.array(v) for v in zip(*(_model_costs(model, tr, F, j, x[j][:, None]) for j in poses)))
+        c, d = (np.array(v) for v in zip(*(model_costs(model, tr, F, j, x[j][:, None]) for j in poses)))
         np.testing.assert_allclose(c.ravel(), per_pose, rtol=1e-9)
         assert np.all(s * d.ravel() >= MARGIN)
 
