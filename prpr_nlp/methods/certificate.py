@@ -231,11 +231,11 @@ def certified_bound(model, tr, F, fixed, stroke, margin, sign, coarse, tol=TOL, 
             tables[k] = PoseTables(model, tr, F, [k], stroke)
         return tables[k]
 
-    boxes = [tuple((0, CELLS) for _ in held)]
+    boxes = [(tuple((0, CELLS) for _ in held), 0.0)]  # (box, its parent's bound)
     upper, floor, seen, used, weakest, upper_h = np.inf, np.inf, 0, set(), None, None
     while boxes and seen < MAX_HELD_BOXES:
         nxt = []
-        for hb in boxes:
+        for hb, _ in boxes:
             seen += 1
             cells = dict(zip(held, hb))
             h_c = np.array([g[(a + b) // 2] for a, b in hb])
@@ -265,11 +265,11 @@ def certified_bound(model, tr, F, fixed, stroke, margin, sign, coarse, tol=TOL, 
             if held and lb < upper * (1 - held_tol) and hb[widest][1] - hb[widest][0] > 1:
                 m = (hb[widest][0] + hb[widest][1]) // 2
                 for part in ((hb[widest][0], m), (m, hb[widest][1])):
-                    nxt.append(hb[:widest] + (part,) + hb[widest + 1:])
+                    nxt.append((hb[:widest] + (part,) + hb[widest + 1:], lb))
             elif lb < floor:
                 floor, weakest = lb, [float(g[(a + b) // 2]) for a, b in hb]
         boxes = nxt
-    for hb in boxes:  # the budget spent: the boxes left count with their parents' bounds (0: unknown)
-        floor = min(floor, 0.0)
-    return {"N": min(floor, upper), "upper_N": upper, "boxes": seen, "poses": len(used),
+    for _, parent in boxes:  # the budget spent: a box left is bounded by its parent's bound, which covers it
+        floor = min(floor, parent)
+    return {"N": min(floor, upper), "upper_N": upper, "boxes": seen, "poses": len(used), "closed": not boxes,
             "weakest_h_m": weakest, "upper_h_m": upper_h}
