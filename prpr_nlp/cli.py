@@ -10,12 +10,14 @@ results contract, with the folder rule, resume and limits: docs/results.md.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 from pathlib import Path
 import shutil
+import signal
 import sys
 
-from . import __version__
+from . import __version__, interrupt
 
 FORMATS = ("png", "pdf")  # as prpr_nlp.reporting.plots.FORMATS; not imported, so that run loads no matplotlib
 #: Python API parameter -> command-line option, for the one-line errors.
@@ -117,7 +119,8 @@ def cmd_run(args) -> int:
         _say(args.quiet, f"interrupted: {finished} of {len(stop.result.cases)} cases written to {out}/summary.json; "
                          f"rerun with --resume {out} to finish")
         return 130
-    _say(args.quiet, f"wrote {out}/summary.json ({len(result.cases)} cases)")
+    with interrupt.shielded():  # every case is written: a signal while this is said changes nothing
+        _say(args.quiet, f"wrote {out}/summary.json ({len(result.cases)} cases)")
     if args.plots:
         _plot(out, args.plot_format, None, None, args.quiet)
     return 0
@@ -153,7 +156,6 @@ def _draw(out, fmt, cases, poses, quiet) -> None:
 
         replot(out, fmt, lambda text: _say(quiet, text))
         return
-    from . import interrupt
     from .exceptions import ResultsError
     from .reporting.plots import plot_results
     from .reporting.report import write_report
@@ -202,22 +204,27 @@ def cmd_configs(args) -> int:
     return 0
 
 
-def main(argv=None) -> int:
+def main(argv=None, process: bool = False) -> int:
+    """The command line; ``process``: this is the process's own entry (``python -m prpr_nlp``), whose
+    signals are then ignored once the command is over, up to the exit."""
     args = _parser().parse_args(argv)
-    from . import interrupt
     from .exceptions import PrprError, ScenarioError
     from .sweep.cli import cmd_sweep
 
     try:
-        with interrupt.handling_signals():  # one handler for the whole command: a signal anywhere is exit 130
+        # one handler for the whole command: a signal anywhere is exit 130; once it is over, none changes the status
+        with contextlib.ExitStack() as stack:
+            stack.enter_context(interrupt.handling_signals(then=signal.SIG_IGN if process else None))
             try:
-                return {"run": cmd_run, "plot": cmd_plot, "configs": cmd_configs,
+                code = {"run": cmd_run, "plot": cmd_plot, "configs": cmd_configs,
                         "sweep": cmd_sweep}[args.command](args)
             except KeyboardInterrupt as stop:
                 if not interrupt.requested():
                     raise
                 print(str(stop) or "interrupted", file=sys.stderr)
                 return 130
+            stack.enter_context(interrupt.shielded())  # the command is over: its status stands
+            return code
     except KeyboardInterrupt:  # only a signal that came while the handlers were being put back
         print("interrupted", file=sys.stderr)
         return 130
@@ -228,3 +235,8 @@ def main(argv=None) -> int:
     except PrprError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+
+
+def entry() -> int:
+    """The ``prpr-nlp`` script: :func:`main` as the process's own entry."""
+    return main(process=True)

@@ -56,12 +56,15 @@ def shielded():
 
 
 @contextmanager
-def handling_signals():
+def handling_signals(then=None):
     """SIGINT and SIGTERM stop the run (main thread only; elsewhere signals are left alone).
 
     Nested sections share the outer one's handlers and flag: the command line holds one
     for its whole command, so a signal after the run (while it reports, or draws the
-    figures) is handled the same way.
+    figures) is handled the same way. On leaving the outer section the handlers before it
+    are put back, or ``then`` for both signals: the command line passes ``signal.SIG_IGN``,
+    so that a signal between the command's end and the process's exit (the interpreter's
+    shutdown) changes nothing; it had killed the process (status -2) after a finished run.
     """
     global _depth
     if threading.current_thread() is not threading.main_thread():
@@ -82,4 +85,4 @@ def handling_signals():
     finally:
         _depth = 0
         for sig, handler in previous.items():
-            signal.signal(sig, handler)
+            signal.signal(sig, handler if then is None else then)

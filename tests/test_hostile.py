@@ -80,6 +80,21 @@ def _signal_after(args, delay, sig=signal.SIGINT, cwd=ROOT):
     return proc.returncode, err
 
 
+def _first_case_s(args) -> float:
+    """Seconds from the start of ``python -m prpr_nlp ARGS`` to its first case's progress line (then stopped)."""
+    t0 = time.perf_counter()
+    proc = subprocess.Popen([sys.executable, "-m", "prpr_nlp", *map(str, args)], stderr=subprocess.PIPE, text=True,
+                            cwd=ROOT, env=dict(os.environ, MPLBACKEND="Agg"))
+    try:
+        for line in proc.stderr:
+            if line.startswith("[1/"):
+                return time.perf_counter() - t0
+        raise AssertionError("no progress line")
+    finally:
+        proc.kill()
+        proc.communicate()
+
+
 @pytest.mark.parametrize("where", ["global-stage2", "ppmp-ipopt", "ppmp-newton-pass"])
 def test_interrupt_inside_ipopt_stops_the_run(tmp_path, where):
     """Issue 15 #1: CasADi turns a Ctrl-C inside IPOPT into a verdict; the run must stop anyway
@@ -87,7 +102,7 @@ def test_interrupt_inside_ipopt_stops_the_run(tmp_path, where):
     d = spiral_dict(101)
     if where == "global-stage2":
         d["cases"] = [{"method": "global", "fixed": ["11"]}, {"method": "ppmp", "fixed": "all-combinations"}]
-        delay = 9.0
+        delay = None  # three quarters of the way through the global case, timed on this machine (stage 2)
     elif where == "ppmp-newton-pass":
         d["cases"] = [{"method": "ppmp", "fixed": "all-combinations"}]
         delay = 4.0
@@ -96,7 +111,10 @@ def test_interrupt_inside_ipopt_stops_the_run(tmp_path, where):
         d["cases"] = [{"method": "ppmp", "fixed": "all-combinations"}]
         delay = 5.0
     out = tmp_path / "out"
-    code, err = _signal_after(["run", write_yaml(tmp_path / "s.yaml", d), "--out", out, "--jobs", "1"], delay)
+    args = ["run", write_yaml(tmp_path / "s.yaml", d), "--out", out, "--jobs", "1"]
+    if delay is None:  # a fixed 9 s once came after the whole run (3.2 s for the global case): timed here
+        delay = 0.75 * _first_case_s([*args[:3], tmp_path / "timing", *args[4:]])
+    code, err = _signal_after(args, delay)
     assert code == 130, err
     assert "Traceback" not in err and "interrupted:" in err
     doc = assert_folder_matches_summary(out)
@@ -104,6 +122,24 @@ def test_interrupt_inside_ipopt_stops_the_run(tmp_path, where):
     assert "interrupted" in statuses
     assert not any("NonIpopt" in s or "Exception" in s for s in statuses), statuses
     assert all(s in ("ok", "interrupted") or s.startswith("budget") for s in statuses), statuses
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_as_the_command_ends_changes_nothing(tmp_path, sig):
+    """A signal sent once the run has said it wrote its summary lands at the command's end or in
+    the interpreter's shutdown: the status stays 0 and the folder complete (it was killed: -2)."""
+    scenario = write_yaml(tmp_path / "s.yaml", spiral_dict(41, cases=EVALUATE))
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "prpr_nlp", "run", str(scenario), "--out", str(out)],
+                            stderr=subprocess.PIPE, text=True, cwd=ROOT, env=dict(os.environ, MPLBACKEND="Agg"))
+    for line in proc.stderr:
+        if line.startswith("wrote "):
+            proc.send_signal(sig)
+            break
+    err = proc.communicate(timeout=60)[1]
+    assert proc.returncode == 0, (proc.returncode, err)
+    doc = assert_folder_matches_summary(out)
+    assert all(c["status"] == "ok" for c in doc["cases"])
 
 
 def _api_scenario(n_cases=3):
