@@ -28,6 +28,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..model.combinations import free_indices
+from .relaxation import pose_values
 
 #: Cells of the tables of each leg over the stroke (a power of two: boxes are split in halves).
 CELLS = 4096
@@ -71,11 +72,11 @@ class PoseTables:
         step = _wrap(np.diff(np.arctan2(nv[..., 1], nv[..., 0]), axis=1))  # [k, x-1, leg]
         if np.any(np.abs(step) >= np.pi / 2):
             raise ArithmeticError("n_i2 turns by 90 degrees or more within one cell")
-        self.theta = np.concatenate([np.arctan2(nv[:, :1, :, 1], nv[:, :1, :, 0]),
-                                     np.arctan2(nv[:, :1, :, 1], nv[:, :1, :, 0]) + np.cumsum(step, axis=1)], axis=1)
+        first = np.arctan2(nv[:, :1, :, 1], nv[:, :1, :, 0])
+        self.theta = np.concatenate([first, first + np.cumsum(step, axis=1)], axis=1)
         # a leg's direction is monotone along its side unless B_i is on the side's line: checked per cell
         self.monotone = np.concatenate([np.ones((K, 1, 3), bool), np.sign(step[:, 1:]) * np.sign(step[:, :-1]) >= 0],
-                                       axis=1) if n > 2 else np.ones((K, n - 1, 3), bool)
+                                       axis=1)
 
 
 def _arc_abs_max(g, t1, t2):
@@ -116,7 +117,7 @@ def _evaluate(tab, k, boxes, sign, margin, stroke):
     t1, t2 = np.minimum(t_a, t_b), np.maximum(t_a, t_b)
     # a leg whose direction is not monotone in the box (B_i on its side's line): any direction
     cum = np.concatenate([np.zeros((1, 3), int), np.cumsum(~tab.monotone[k], axis=0)])
-    wild = cum[hi_i, legs] - cum[lo_i + 1, legs] > 0 if CELLS > 1 else np.zeros_like(t1, bool)
+    wild = cum[hi_i, legs] - cum[lo_i + 1, legs] > 0
     t2 = np.where(wild, t1 + 2 * np.pi, t2)
     # distal strokes: the largest distance at an end, the least to the segment of A_i
     A1, A2, B = tab.A[k, lo_i, legs], tab.A[k, hi_i, legs], tab.B[k][None]
@@ -213,13 +214,12 @@ def certified_bound(model, tr, F, fixed, stroke, margin, sign, coarse, tol=TOL, 
     """A proved lower bound of the relaxation over every pose for ``sign``, ``min_h max_k m_k(h)``,
     and a value of a point of it: ``{"N", "upper_N", "boxes", "poses"}``.
 
-    Any subset of the poses gives a lower bound; for a box of held lengths the subset is the
-    :data:`TOP_POSES` poses of largest grid value (free lengths on the ``coarse`` grid) at its
-    centre, so that as the box shrinks its bound tends to the relaxation's value there. The upper
-    value is the largest, over every pose, of those poses' best centres and the others' grid values.
-    Without held lengths one box: the poses are independent."""
-    from .relaxation import pose_values
-
+    Any subset of the poses gives a lower bound. For a box of held lengths the poses are taken in
+    decreasing grid value at its centre (free lengths on the ``coarse`` grid), at least
+    :data:`TOP_POSES` and at most :data:`MAX_POSES` (every one at the finest cells), while one may
+    still raise the box's bound, so that as the box shrinks its bound tends to the relaxation's value
+    there. The upper value is the largest, over every pose, of those poses' best centres and the
+    others' grid values. Without held lengths one box: the poses are independent."""
     free = free_indices(fixed)
     held = [i for i in range(3) if i not in free]
     held_tol = HELD_TOL[len(held)] if held_tol is None else held_tol
