@@ -10,7 +10,6 @@ results contract, with the folder rule, resume and limits: docs/results.md.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import os
 from pathlib import Path
 import shutil
@@ -119,10 +118,13 @@ def cmd_run(args) -> int:
         _say(args.quiet, f"interrupted: {finished} of {len(stop.result.cases)} cases written to {out}/summary.json; "
                          f"rerun with --resume {out} to finish")
         return 130
-    with interrupt.shielded():  # every case is written: a signal while this is said changes nothing
+    if not args.plots:  # every case is written and nothing follows: a signal from here changes nothing
+        interrupt.settle()
         _say(args.quiet, f"wrote {out}/summary.json ({len(result.cases)} cases)")
-    if args.plots:
-        _plot(out, args.plot_format, None, None, args.quiet)
+        return 0
+    with interrupt.shielded():  # a signal while this is said stops the figures that follow
+        _say(args.quiet, f"wrote {out}/summary.json ({len(result.cases)} cases)")
+    _plot(out, args.plot_format, None, None, args.quiet)
     return 0
 
 
@@ -174,6 +176,7 @@ def _draw(out, fmt, cases, poses, quiet) -> None:
         raise
     with interrupt.shielded():
         write_report(out)
+    interrupt.settle()  # the figures and the report are written: the command's outcome is decided
     _say(quiet, f"wrote {len(files)} figures to {out}/figures")
 
 
@@ -213,8 +216,7 @@ def main(argv=None, process: bool = False) -> int:
 
     try:
         # one handler for the whole command: a signal anywhere is exit 130; once it is over, none changes the status
-        with contextlib.ExitStack() as stack:
-            stack.enter_context(interrupt.handling_signals(then=signal.SIG_IGN if process else None))
+        with interrupt.handling_signals(then=signal.SIG_IGN if process else None):
             try:
                 code = {"run": cmd_run, "plot": cmd_plot, "configs": cmd_configs,
                         "sweep": cmd_sweep}[args.command](args)
@@ -223,7 +225,7 @@ def main(argv=None, process: bool = False) -> int:
                     raise
                 print(str(stop) or "interrupted", file=sys.stderr)
                 return 130
-            stack.enter_context(interrupt.shielded())  # the command is over: its status stands
+            interrupt.settle()  # the command is over: its status stands
             return code
     except KeyboardInterrupt:  # only a signal that came while the handlers were being put back
         print("interrupted", file=sys.stderr)

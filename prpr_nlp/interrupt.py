@@ -23,6 +23,7 @@ import threading
 _requested = threading.Event()
 _shield = 0  # depth of shielded() sections in the main thread
 _depth = 0  # depth of handling_signals() sections
+_settled = False  # the command's outcome is decided (settle()): a signal only sets the flag
 
 
 def requested() -> bool:
@@ -39,7 +40,8 @@ def check() -> None:
 def _on_signal(signum, frame):
     first = not _requested.is_set()
     _requested.set()
-    if first and not _shield:  # a second signal, or one while results are written, only sets the flag
+    if first and not _shield and not _settled:  # a second signal, one while results are written, or once
+        # the outcome is settled, only sets the flag
         raise KeyboardInterrupt
 
 
@@ -55,6 +57,18 @@ def shielded():
         _shield -= 1
 
 
+def settle() -> None:
+    """The command's outcome is decided (everything is written and only its last message is left):
+    from here to the end of the outer :func:`handling_signals`, a signal only sets the flag.
+
+    A shield around the last message alone left a window between its end and the caller's return,
+    where a signal still raised: a run that had said 'wrote' then exited 130 'interrupted'.
+    """
+    global _settled
+    if _depth:
+        _settled = True
+
+
 @contextmanager
 def handling_signals(then=None):
     """SIGINT and SIGTERM stop the run (main thread only; elsewhere signals are left alone).
@@ -66,7 +80,7 @@ def handling_signals(then=None):
     so that a signal between the command's end and the process's exit (the interpreter's
     shutdown) changes nothing; it had killed the process (status -2) after a finished run.
     """
-    global _depth
+    global _depth, _settled
     if threading.current_thread() is not threading.main_thread():
         yield
         return
@@ -78,11 +92,13 @@ def handling_signals(then=None):
             _depth -= 1
         return
     _requested.clear()
+    _settled = False
     previous = {sig: signal.signal(sig, _on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
     _depth = 1
     try:
         yield
     finally:
-        _depth = 0
-        for sig, handler in previous.items():
+        for sig, handler in previous.items():  # first: a settled outcome stays so until both are put back
             signal.signal(sig, handler if then is None else then)
+        _depth = 0
+        _settled = False

@@ -142,6 +142,34 @@ def test_a_signal_as_the_command_ends_changes_nothing(tmp_path, sig):
     assert all(c["status"] == "ok" for c in doc["cases"])
 
 
+@pytest.mark.parametrize("command", ["run", "run --plots"])
+def test_a_signal_just_after_the_command_returns_changes_nothing(tmp_path, monkeypatch, command):
+    """The CI failure of fd07374, made certain: SIGINT delivered as the command returns (here, at the
+    return of cmd_run or of _draw) gave 130 'interrupted' for a finished run; the status stays 0."""
+    scenario = write_yaml(tmp_path / "s.yaml", spiral_dict(41, cases=EVALUATE))
+    last = (cli._draw if "--plots" in command else cli.cmd_run).__code__
+
+    def at_return(frame, event, arg):
+        if event == "return" and frame.f_code is last:
+            sys.setprofile(None)
+            os.kill(os.getpid(), signal.SIGINT)
+
+    say = cli._say
+
+    def say_then_watch(quiet, text):
+        say(quiet, text)
+        if text.startswith("wrote "):
+            sys.setprofile(at_return)
+
+    monkeypatch.setattr(cli, "_say", say_then_watch)
+    try:
+        code = cli.main([*command.split(), str(scenario), "--out", str(tmp_path / "out"), "--quiet"])
+    finally:
+        sys.setprofile(None)
+    assert code == 0
+    assert all(c["status"] == "ok" for c in assert_folder_matches_summary(tmp_path / "out")["cases"])
+
+
 def _api_scenario(n_cases=3):
     d = spiral_dict(41)
     d["cases"] = [dict(GIVEN, id=f"c{j}") for j in range(n_cases)]

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import sys
 
+from .. import interrupt
 from ..exceptions import ScenarioError
 
 #: API parameter -> command-line option, for the one-line errors.
@@ -47,6 +48,7 @@ def cmd_sweep(args) -> int:
         if exc.path in _OPTION:
             raise ScenarioError(_OPTION[exc.path], exc.problem, exc.value) from None
         raise
+    interrupt.settle()  # every point is written: a signal from here changes nothing
     say(f"wrote {args.out}/sweep.csv ({len(result.points)} points, "
         f"{sum(len(r.cases) for r in result.points.values())} cases)")
     return 0
