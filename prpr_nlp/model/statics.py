@@ -138,15 +138,26 @@ class Model:
         one row per pose: ``rho2``, ``tau1``, ``tau2`` (N, 3), ``det_J2`` (N,),
         ``A``, ``B`` (N, 2, 3) and ``J2T`` (N, 3, 3).
         """
-        P = np.atleast_2d(np.asarray(P, float))
+        P = np.ascontiguousarray(np.atleast_2d(np.asarray(P, float)))
         N = P.shape[0]
-        phi = np.broadcast_to(np.asarray(phi, float), (N,))
-        rho1 = np.broadcast_to(np.asarray(rho1, float), (N, 3))
-        F = np.broadcast_to(np.asarray(F, float), (N, 3))
-        res = self.pose_map(N)(P.T, phi[None, :], rho1.T, F.T)
+        ins = [P] + [np.ascontiguousarray(np.broadcast_to(np.asarray(x, float), shape))
+                     for x, shape in ((phi, (N,)), (rho1, (N, 3)), (F, (N, 3)))]
+        f = self.pose_map(N)
+        # The map's inputs and outputs are (m, N), dense: their nonzeros in column-major order are
+        # an (N, m) array's in row-major order, so the function reads and writes numpy's memory
+        # directly (a DM's conversion to numpy, through a list of floats, took 60 % of the time).
+        res = [np.empty((N, f.size1_out(i))) for i in range(f.n_out())]
+        if N:
+            buf, call = f.buffer()
+            for i, a in enumerate(ins):
+                buf.set_arg(i, memoryview(a))
+            for i, a in enumerate(res):
+                buf.set_res(i, memoryview(a))
+            call()
+            if buf.ret() != 0:
+                raise ArithmeticError(f"the model's evaluation failed (CasADi return code {buf.ret()})")
         out = {}
-        for name, val in zip(self.OUTPUTS, res):
-            a = np.asarray(val).T  # (N, m)
+        for name, a in zip(self.OUTPUTS, res):
             if name in ("A", "B"):
                 a = a.reshape(N, 3, 2).transpose(0, 2, 1)
             elif name == "J2T":
