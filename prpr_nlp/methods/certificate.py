@@ -25,10 +25,12 @@ certificate holds for continuous base lengths, not only for tabled ones.
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 
 from ..model.combinations import free_indices
-from .relaxation import pose_values
+from .relaxation import coarse_tables, pose_values
 
 #: Cells of the tables of each leg over the stroke (a power of two: boxes are split in halves).
 CELLS = 4096
@@ -77,6 +79,8 @@ class PoseTables:
         # a leg's direction is monotone along its side unless B_i is on the side's line: checked per cell
         self.monotone = np.concatenate([np.ones((K, 1, 3), bool), np.sign(step[:, 1:]) * np.sign(step[:, :-1]) >= 0],
                                        axis=1)
+        # cells where it is not, counted: a box [lo, hi] holds one where cum[hi] - cum[lo + 1] > 0
+        self.cum = np.concatenate([np.zeros((K, 1, 3), int), np.cumsum(~self.monotone, axis=1)], axis=1)
 
 
 def _arc_abs_max(g, t1, t2):
@@ -108,50 +112,54 @@ def _iadd(*xs):
     return sum(x[0] for x in xs), sum(x[1] for x in xs)
 
 
-def _evaluate(tab, k, boxes, sign, margin, stroke):
-    """For boxes (B, 3, 2) of cell indices at pose ``k``: each one's lower bound (+inf when it
-    is dropped) and the cost at its centre (+inf when the centre is infeasible)."""
+def _gather(tab, k, boxes) -> dict:
+    """What the bound of each box (B, 3, 2) of cell indices at pose ``k`` of ``tab`` reads from the
+    tables: the arcs' ends, the ends' points, the centre's columns, and the pose's M and F."""
     lo_i, hi_i = boxes[..., 0], boxes[..., 1]  # (B, 3): index of the lengths at the ends
-    legs = np.arange(3)
+    legs, mid, n = np.arange(3), (lo_i + hi_i) // 2, len(boxes)
     t_a, t_b = tab.theta[k, lo_i, legs], tab.theta[k, hi_i, legs]
     t1, t2 = np.minimum(t_a, t_b), np.maximum(t_a, t_b)
     # a leg whose direction is not monotone in the box (B_i on its side's line): any direction
-    cum = np.concatenate([np.zeros((1, 3), int), np.cumsum(~tab.monotone[k], axis=0)])
-    wild = cum[hi_i, legs] - cum[lo_i + 1, legs] > 0
-    t2 = np.where(wild, t1 + 2 * np.pi, t2)
+    wild = tab.cum[k, hi_i, legs] - tab.cum[k, lo_i + 1, legs] > 0
+    return {"t1": t1, "t2": np.where(wild, t1 + 2 * np.pi, t2), "A1": tab.A[k, lo_i, legs],
+            "A2": tab.A[k, hi_i, legs], "B": np.broadcast_to(tab.B[k], (n, 3, 2)),
+            "dmax": np.maximum(tab.rho2[k, lo_i, legs], tab.rho2[k, hi_i, legs]),
+            "C": np.stack([tab.c[k, mid[:, i], i] for i in range(3)], axis=-1),  # (B, row, leg)
+            "a": tab.a[k, mid, legs], "rho2": tab.rho2[k, mid, legs],
+            "M": np.broadcast_to(tab.M[k], (n, 3, 3, 2)), "F": np.broadcast_to(tab.F[k], (n, 3))}
+
+
+def _evaluate(parts: dict, sign, margin, stroke):
+    """For the boxes of :func:`_gather` (of one pose or several, concatenated): each one's lower
+    bound (+inf when it is dropped) and the cost at its centre (+inf when the centre is infeasible)."""
+    t1, t2, M, F = parts["t1"], parts["t2"], parts["M"], parts["F"]
     # distal strokes: the largest distance at an end, the least to the segment of A_i
-    A1, A2, B = tab.A[k, lo_i, legs], tab.A[k, hi_i, legs], tab.B[k][None]
-    seg = A2 - A1
+    A1, B = parts["A1"], parts["B"]
+    seg = parts["A2"] - A1
     u = np.clip(np.einsum("bix,bix->bi", B - A1, seg) / np.maximum(np.einsum("bix,bix->bi", seg, seg), 1e-300), 0, 1)
     dmin = np.linalg.norm(A1 + u[..., None] * seg - B, axis=-1)
-    dmax = np.maximum(tab.rho2[k, lo_i, legs], tab.rho2[k, hi_i, legs])
-    out = np.any((dmax < stroke[0]) | (dmin > stroke[1]), axis=1)
-    # the sign's margin: an enclosure of det = c1 . (c2 x c3)
-    M = tab.M[k]  # (leg, 3, 2)
-    c = [[_arc_range(M[i, r][None], t1[:, i], t2[:, i]) for r in range(3)] for i in range(3)]
+    out = np.any((parts["dmax"] < stroke[0]) | (dmin > stroke[1]), axis=1)
+    # the sign's margin: an enclosure of det = c1 . (c2 x c3), every leg's and row's range at once
+    c_lo, c_hi = _arc_range(M, t1[:, :, None], t2[:, :, None])  # (B, leg, row)
+    c = [[(c_lo[:, i, r], c_hi[:, i, r]) for r in range(3)] for i in range(3)]
     x23 = [_isub(_imul(c[1][1], c[2][2]), _imul(c[1][2], c[2][1])),
            _isub(_imul(c[1][2], c[2][0]), _imul(c[1][0], c[2][2])),
            _isub(_imul(c[1][0], c[2][1]), _imul(c[1][1], c[2][0]))]
     det = _iadd(*[_imul(c[0][r], x23[r]) for r in range(3)])
     out |= (det[1] < margin) if sign > 0 else (-det[0] < margin)
     # the centre: its columns, forces and feasibility
-    mid = (lo_i + hi_i) // 2
-    C = np.stack([tab.c[k, mid[:, i], i] for i in range(3)], axis=-1)  # (B, row, leg)
+    C = parts["C"]
     with np.errstate(all="ignore"):
         Ci = np.linalg.inv(np.where(np.abs(np.linalg.det(C))[:, None, None] > 1e-300, C, np.eye(3)))
-        tau2 = Ci @ tab.F[k]
-        det_c = np.linalg.det(C)
-        a = tab.a[k, mid, legs]
-        cost = np.max(np.maximum(1.0, np.abs(a)) * np.abs(tau2), axis=1)
-        ok = (np.all((tab.rho2[k, mid, legs] >= stroke[0]) & (tab.rho2[k, mid, legs] <= stroke[1]), axis=1)
-              & (sign * det_c >= margin))
+        tau2 = (Ci @ F[:, :, None])[..., 0]
+        cost = np.max(np.maximum(1.0, np.abs(parts["a"])) * np.abs(tau2), axis=1)
+        rho2 = parts["rho2"]
+        ok = np.all((rho2 >= stroke[0]) & (rho2 <= stroke[1]), axis=1) & (sign * np.linalg.det(C) >= margin)
         value = np.where(ok, cost, np.inf)
-        # the bound: w = row j of C^-1, g_i = M_i^T w, max over the arcs of |g_i . n|
-        lb = np.zeros(len(boxes))
-        for j in range(3):
-            w = Ci[:, j, :]  # (B, 3)
-            den = sum(_arc_abs_max(np.einsum("rs,br->bs", M[i], w), t1[:, i], t2[:, i]) for i in range(3))
-            lb = np.maximum(lb, np.abs(w @ tab.F[k]) / den)
+        # the bound: w = row j of C^-1, g_i = M_i^T w, max over the arcs of |g_i . n|, every j and i at once
+        g = np.einsum("birs,bjr->bjis", M, Ci)
+        den = _arc_abs_max(g, t1[:, None, :], t2[:, None, :]).sum(axis=2)  # (B, j)
+        lb = (np.abs(tau2) / den).max(axis=1)
     lb = np.where(np.isfinite(lb), lb, 0.0)
     return np.where(out, np.inf, lb), value
 
@@ -164,41 +172,65 @@ def pose_minimum(tab, k, sign, margin, stroke, held_cells: dict, free, tol=TOL, 
     (None if none); ``lower`` a proved bound: ``(lower, upper, best)``.
     Stops once ``lower`` is above ``stop_above`` (the caller needs no more). A free length's interval
     is not split below ``min_width`` cells (the held ones' width: finer buys no tighter bound)."""
+    return pose_minima([(tab, k)], sign, margin, stroke, held_cells, free, tol, max_boxes, stop_above, min_width)[0]
+
+
+def pose_minima(items, sign, margin, stroke, held_cells: dict, free, tol=TOL, max_boxes=MAX_BOXES,
+                stop_above=np.inf, min_width: int = 1) -> list:
+    """:func:`pose_minimum` at several poses at once, ``items`` a list of ``(tables, k)``: each pose's
+    boxes are the same and split the same as on its own (so the same figures); they are evaluated
+    together, which spares the Python of a round per pose."""
+    P = len(items)
     # the first boxes: each free length's stroke cut in FIRST_CUTS (fewer rounds of Python, same boxes)
     cuts = np.linspace(0, CELLS, FIRST_CUTS + 1).astype(int)
     axes = [np.array([held_cells[i]]) if i not in free else np.column_stack([cuts[:-1], cuts[1:]]) for i in range(3)]
     mesh = np.meshgrid(*[np.arange(len(a)) for a in axes], indexing="ij")
-    boxes = np.stack([axes[i][mesh[i].ravel()] for i in range(3)], axis=1)  # (B, 3, 2)
-    upper, floor, seen, best = np.inf, np.inf, 0, None
+    first = np.stack([axes[i][mesh[i].ravel()] for i in range(3)], axis=1)  # (B, 3, 2)
+    boxes, who = np.tile(first, (P, 1, 1)), np.repeat(np.arange(P), len(first))
+    upper, floor, seen, best = np.full(P, np.inf), np.full(P, np.inf), np.zeros(P, int), [None] * P
+    done: dict[int, tuple] = {}
+    held = [i for i in range(3) if i not in free]
     while boxes.size:
-        lb, val = _evaluate(tab, k, boxes, sign, margin, stroke)
-        seen += len(boxes)
-        if val.min() < upper:
-            upper, best = float(val.min()), tab.g[(boxes[np.argmin(val), :, 0] + boxes[np.argmin(val), :, 1]) // 2]
+        parts = [_gather(*items[q], boxes[who == q]) for q in range(P)]
+        parts = {name: np.concatenate([x[name] for x in parts]) for name in parts[0]}
+        order = np.argsort(who, kind="stable")  # the parts are grouped by pose: the boxes too
+        boxes, who = boxes[order], who[order]
+        lb, val = _evaluate(parts, sign, margin, stroke)
+        seen += np.bincount(who, minlength=P)
+        low = np.full(P, np.inf)
+        np.minimum.at(low, who, val)
+        for q in np.flatnonzero(low < upper):
+            j = np.flatnonzero((who == q) & (val == low[q]))[0]  # the first of the pose's least
+            upper[q], best[q] = low[q], items[q][0].g[(boxes[j, :, 0] + boxes[j, :, 1]) // 2]
         width = boxes[..., 1] - boxes[..., 0]
-        split = (lb < upper * (1 - tol)) & (width[:, free].max(axis=1, initial=0) > max(1, min_width))
-        if seen >= max_boxes:
-            split[:] = False
-        floor = min(floor, float(lb[~split].min(initial=np.inf)))
-        if min(floor, float(lb[split].min(initial=np.inf))) > stop_above:  # every box left is above it
-            return min(floor, float(lb[split].min(initial=np.inf)), upper), upper, best
-        boxes = boxes[split]
+        split = (lb < upper[who] * (1 - tol)) & (width[:, free].max(axis=1, initial=0) > max(1, min_width))
+        split &= seen[who] < max_boxes
+        np.minimum.at(floor, who[~split], lb[~split])
+        left = np.full(P, np.inf)
+        np.minimum.at(left, who[split], lb[split])
+        for q in range(P):  # every box left of a pose above ``stop_above``, or none left: the pose is done
+            if q not in done and (min(floor[q], left[q]) > stop_above or not np.isfinite(left[q])):
+                done[q] = (min(floor[q], left[q], upper[q]), float(upper[q]), best[q])
+        split &= ~np.isin(who, list(done))
+        boxes, who = boxes[split], who[split]
         if not boxes.size:
             break
         w = boxes[..., 1] - boxes[..., 0]
-        w[:, [i for i in range(3) if i not in free]] = -1
+        w[:, held] = -1
         leg = np.argmax(w, axis=1)
         lo_half, hi_half = boxes.copy(), boxes.copy()
         r = np.arange(len(boxes))
         m = (boxes[r, leg, 0] + boxes[r, leg, 1]) // 2
         lo_half[r, leg, 1] = m
         hi_half[r, leg, 0] = m
-        boxes = np.concatenate([lo_half, hi_half])
-    return min(floor, upper), upper, best
+        boxes, who = np.concatenate([lo_half, hi_half]), np.concatenate([who, who])
+    return [tuple(float(v) if i < 2 else v for i, v in enumerate(done[q])) for q in range(P)]
 
 
 #: Poses whose own bound is computed for a box of held lengths: the largest grid values there.
 TOP_POSES = 4
+#: Poses whose branch and bound run together (fewer rounds of Python; the same figures).
+BATCH_POSES = 8
 #: Poses at most whose own bound is computed for one box of held lengths.
 MAX_POSES = 32
 #: The outer branch and bound's tolerance by the number of held lengths: with two or three, the
@@ -224,12 +256,15 @@ def certified_bound(model, tr, F, fixed, stroke, margin, sign, coarse, tol=TOL, 
     held = [i for i in range(3) if i not in free]
     held_tol = HELD_TOL[len(held)] if held_tol is None else held_tol
     g = np.linspace(*stroke, CELLS + 1)
-    tables = {}
+    tables, coarse_tab = {}, coarse_tables(model, tr, F, stroke, coarse)
 
-    def table(k):
-        if k not in tables:
-            tables[k] = PoseTables(model, tr, F, [k], stroke)
-        return tables[k]
+    def table_of(ks) -> list:
+        """``(tables, index)`` of each pose of ``ks``; the new ones tabled in one evaluation."""
+        new = [k for k in ks if k not in tables]
+        if new:
+            tab = PoseTables(model, tr, F, new, stroke)
+            tables.update({k: (tab, j) for j, k in enumerate(new)})
+        return [tables[k] for k in ks]
 
     boxes = [(tuple((0, CELLS) for _ in held), 0.0)]  # (box, its parent's bound)
     upper, floor, seen, used, weakest, upper_h = np.inf, np.inf, 0, set(), None, None
@@ -239,22 +274,34 @@ def certified_bound(model, tr, F, fixed, stroke, margin, sign, coarse, tol=TOL, 
             seen += 1
             cells = dict(zip(held, hb))
             h_c = np.array([g[(a + b) // 2] for a, b in hb])
-            vals = pose_values(model, tr, F, fixed, stroke, margin, coarse, h_c, sign)
+            vals = pose_values(model, tr, F, fixed, stroke, margin, coarse, h_c, sign, coarse_tab)
             order = np.argsort(-vals, kind="stable")
             # poses in decreasing grid value, while one may still raise the box's bound: a pose's own
             # bound is at most its grid value (a value of a point), so one below the bound cannot
             lows, ups, done = [0.0], [], []
             finest = not held or max(b - a for a, b in hb) <= 1  # a cell: every pose that may raise it
-            for k in order if finest else order[:MAX_POSES]:
-                if len(done) >= TOP_POSES and vals[k] <= max(lows) * (1 + tol):
-                    break
-                lo_k, up_k, _ = pose_minimum(table(int(k)), 0, sign, margin, stroke, cells, free, tol, max_boxes,
-                                             stop_above=upper, min_width=min(b - a for a, b in hb) if held else 1)
-                lows.append(lo_k)
-                ups.append(up_k)
-                done.append(int(k))
-                used.add(int(k))
-                if lo_k > upper:
+            queue = [int(k) for k in (order if finest else order[:MAX_POSES])]
+            while queue:
+                # the next poses that the loop below may take (vals decrease, max(lows) only grows), together
+                n = max(TOP_POSES - len(done), 0)
+                n += sum(1 for _ in itertools.takewhile(lambda k: vals[k] > max(lows) * (1 + tol),
+                                                        queue[n:n + BATCH_POSES]))
+                chunk, queue = queue[:max(n, 1)], queue[max(n, 1):]
+                found = pose_minima(table_of(chunk), sign, margin, stroke, cells, free, tol, max_boxes,
+                                    stop_above=upper, min_width=min(b - a for a, b in hb) if held else 1)
+                stop = False
+                for k, (lo_k, up_k, _) in zip(chunk, found):  # as one pose at a time would have taken them
+                    if len(done) >= TOP_POSES and vals[k] <= max(lows) * (1 + tol):
+                        stop = True
+                        break
+                    lows.append(lo_k)
+                    ups.append(up_k)
+                    done.append(k)
+                    used.add(k)
+                    if lo_k > upper:
+                        stop = True
+                        break
+                if stop:
                     break
             lb = max(lows)
             if lb <= upper:  # the held lengths at this box's centre: a point of the relaxation

@@ -82,6 +82,20 @@ class LegTables:
         lo, hi = stroke
         self.cols, self.sc, self.ok = cols, np.maximum(1.0, np.abs(a)), (rho2 >= lo) & (rho2 <= hi)
 
+    def with_values(self, model, tr, stroke, values) -> "LegTables":
+        """These tables with the lengths ``values`` added (only those not in ``u`` evaluated): the
+        same numbers as tables built on the union, for one model evaluation of the new lengths."""
+        new = np.setdiff1d(np.asarray(values, float), self.u)
+        if not new.size:
+            return self
+        more = LegTables(model, tr, self.F, new, stroke)
+        order = np.argsort(np.concatenate([self.u, new]), kind="stable")
+        out = object.__new__(LegTables)
+        out.u, out.F = np.concatenate([self.u, new])[order], self.F
+        for name in ("cols", "sc", "ok"):
+            setattr(out, name, np.concatenate([getattr(self, name), getattr(more, name)], axis=1)[:, order])
+        return out
+
     def index(self, values) -> list:
         """Indices into ``u`` of each leg's grid values (every one a value of ``u``)."""
         idx = [np.searchsorted(self.u, v) for v in values]
@@ -218,11 +232,19 @@ def _lazy_value(tab, poses, margin, coarse_at, fine_at, sign, beat: float):
     return max(top, float(per_pose.max())), per_pose, x
 
 
-def pose_values(model, tr, F, fixed, stroke, margin: float, coarse: float, h, sign: float) -> np.ndarray:
+def pose_values(model, tr, F, fixed, stroke, margin: float, coarse: float, h, sign: float,
+                tables: LegTables | None = None) -> np.ndarray:
     """Each pose's own minimum with the held lengths at ``h`` (leg order) and the free ones on the
     coarse grid: an upper estimate of ``m_k(h)`` at every pose, to find the poses a refined ``h``
-    leaves above its value."""
+    leaves above its value. ``tables``: the legs' tables on the coarse grid, when called for many
+    ``h`` (:func:`coarse_tables`); only ``h`` is then evaluated."""
     gc = grid(stroke, coarse)
     vals = held_at(fixed, h, gc)
-    tab = LegTables(model, tr, F, np.union1d(gc, np.asarray(h, float)), stroke)
+    tab = (tables if tables is not None else coarse_tables(model, tr, F, stroke, coarse)).with_values(
+        model, tr, stroke, h)
     return pose_minima(tab, np.arange(tr.n_poses), margin, vals, sign)[0]
+
+
+def coarse_tables(model, tr, F, stroke, coarse: float) -> LegTables:
+    """The legs' tables at every pose on the coarse grid, for :func:`pose_values`."""
+    return LegTables(model, tr, F, grid(stroke, coarse), stroke)
