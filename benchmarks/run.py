@@ -187,6 +187,12 @@ def _phases(st) -> list[float]:
             st.get("checks_s", 0.0)]
 
 
+def _closed(st) -> str:
+    """Whether the certificate closed for every sign ("" without one)."""
+    signs = ((st.get("lower_bound") or {}).get("certified") or {}).get("signs")
+    return "" if not signs else ("yes" if all(v["closed"] for v in signs.values()) else "no")
+
+
 def bench_global(repeats: int) -> None:
     """Method global per combination (``--jobs 1`` conditions: one case at a time in this
     process): every phase's time, the forces at and between the poses, the lower bound."""
@@ -213,21 +219,25 @@ def bench_global(repeats: int) -> None:
         med, lo, hi = _median_min_max(walls)
         ph = [statistics.median(p[q] for p in phases) for q in range(6)]
         rows.append([fixed_tag(fixed), res.status, res.max_force_N, res.max_force_between_steps_N, res.energy_J,
-                     res.singularity_crossings, st.get("lower_bound_N"), st.get("gap"),
-                     st.get("segment_points", 0), *ph,
+                     res.singularity_crossings, st.get("lower_bound_N"), st.get("gap"), _closed(st),
+                     st.get("relaxation_point_N"), st.get("segment_points", 0), *ph,
                      sum(x["iterations"] for x in st.get("starts", [])), st.get("stage2", {}).get("iterations"),
                      med, lo, hi, statistics.median(cpus)])
     note = (f"{repeats} run(s) per combination, one at a time in one process (--jobs 1 conditions); medians. "
             "Phases: `init_s` the DP and the PPMP starts, `build_s` symbolic construction and nlpsol creation "
             "(refinement rebuilds included), `stage1_s` every stage-1 IPOPT solve (refinement included), "
-            "`stage2_s` the stage-2 solve, `bound_s` the uncoupled lower bound, `checks_s` the checks through "
-            "the model. `points`: interior segment points in the final NLP. `cpu_s`: this process's CPU time "
+            "`stage2_s` the stage-2 solve, `bound_s` the uncoupled lower bound (the grid search and the "
+            "certificate), `checks_s` the checks through the model. `lower_bound_N`: the certificate's proved "
+            "bound, `closed` whether it closed within its budget (else proved but lower), `point_N` the grid "
+            "search's value of a point of the relaxation (`relaxation_point_N`, not a bound). "
+            "`points`: interior segment points in the final NLP. `cpu_s`: this process's CPU time "
             "(the machine is shared: wall time depends on the load).")
     if over:
         note += f" Solver overrides: {over}."
     write_table("global", "Method global: the whole-trajectory NLP per combination",
                 ["fixed", "status", "max_N", "between_steps_N", "energy_J", "crossings", "lower_bound_N", "gap",
-                 "points", "init_s", "build_s", "stage1_s", "stage2_s", "bound_s", "checks_s", "stage1_iterations",
+                 "closed", "point_N", "points", "init_s", "build_s", "stage1_s", "stage2_s", "bound_s", "checks_s",
+                 "stage1_iterations",
                  "stage2_iterations", "wall_median_s", "wall_min_s", "wall_max_s", "cpu_s"], rows, note)
 
 

@@ -62,4 +62,5 @@ solver:
   segment_tol: 0.002            # global: the relative excess a segment may have before it is refined
   lower_bound: true             # global: the problem without coupling between poses, in the stats
   bound_grid_m: 0.002           # global: its fine grid of the held lengths, around the DP grid's best points
-  certify_bound: false          # global: also prove a lower bound of it (slower with held lengths)
+  certify_bound: true           # global: prove a lower bound of it (lower_bound_N; false: none claimed)
+  certify_boxes: 500            # global: its budget, boxes of held lengths a sign (past it: proved, lower)

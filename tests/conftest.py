@@ -14,9 +14,12 @@ ROOT = Path(__file__).resolve().parents[1]
 SPIRAL = ROOT / "configs" / "spiral.yaml"
 
 
-def spiral_dict(poses=None, **sections):
-    """configs/spiral.yaml as a dict, with optional section overrides."""
+def spiral_dict(poses=None, certify=False, **sections):
+    """configs/spiral.yaml as a dict, with optional section overrides; without the certified bound
+    unless ``certify`` (seconds to a minute a case with held lengths: tests/test_certificate.py and the
+    tests of the bound ask for it)."""
     d = yaml.safe_load(SPIRAL.read_text())
+    d["solver"]["certify_bound"] = certify
     if poses is not None:
         d["trajectory"]["poses"] = poses
     for k, v in sections.items():

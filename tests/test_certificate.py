@@ -1,6 +1,8 @@
 """The certified lower bound (prpr_nlp/methods/certificate.py): below every point of the
 relaxation the model evaluates, near its best and anywhere, and tight."""
 
+import json
+
 import numpy as np
 import pytest
 
@@ -64,15 +66,52 @@ def test_a_held_bound_is_below_the_relaxations_grid_point_and_close_to_it(seed41
         assert worst >= r["N"] * (1 - 1e-12), (h, worst, r["N"])
 
 
-def test_the_certified_bound_is_in_the_stats_and_below_the_result():
+def test_the_lower_bound_is_the_certificates_and_below_the_result():
+    """``lower_bound_N`` is the proved figure (the default), ``relaxation_point_N`` the grid search's
+    value of a point; without the certificate no bound is claimed."""
     sc = api.load_scenario(_seed(41), solver={"certify_bound": True})
     res = api.solve(sc, "global", [])  # nothing held: the poses apart, a second (held: test above)
     st = res.stats
     assert res.ok and set(st["lower_bound"]["certified"]["signs"]) == {"+", "-"}
-    assert st["certified_bound_N"] <= res.max_force_N
     signs = st["lower_bound"]["certified"]["signs"].values()
-    assert st["certified_bound_N"] <= min(v["upper_N"] for v in signs)  # a value of a point of the relaxation
+    assert st["lower_bound_N"] == min(v["N"] for v in signs) <= res.max_force_N
+    assert st["lower_bound_N"] <= min(v["upper_N"] for v in signs)  # a value of a point of the relaxation
     # the grid search and IPOPT's figure is a value of a point on the deciding poses: near the proved one
-    assert st["certified_bound_N"] == pytest.approx(st["lower_bound_N"], rel=0.01)
-    assert st["certified_gap"] == pytest.approx((res.max_force_N - st["certified_bound_N"]) / res.max_force_N)
-    assert "certified" not in api.solve(api.load_scenario(_seed(41)), "global", []).stats["lower_bound"]
+    assert st["lower_bound_N"] == pytest.approx(st["relaxation_point_N"], rel=0.01)
+    assert st["gap"] == pytest.approx((res.max_force_N - st["lower_bound_N"]) / res.max_force_N)
+    off = api.solve(api.load_scenario(_seed(41), solver={"certify_bound": False}), "global", []).stats
+    assert "certified" not in off["lower_bound"] and off["lower_bound_N"] is None and off["gap"] is None
+    assert off["relaxation_point_N"] == st["relaxation_point_N"]
+
+
+@pytest.mark.parametrize("turn", ["negated", "rotated"])
+def test_the_certificate_is_the_same_on_an_equivalent_problem(turn):
+    """The wrench negated, or the scene turned by 120 degrees with the legs: the same proved figure."""
+    d = _seed() | {"cases": [{"method": "global", "fixed": ["31"]}]}
+    d["solver"].update(certify_bound=True, certify_boxes=30, second_stage="none")  # a budget spent: the same too
+    other = json.loads(json.dumps(d))
+    if turn == "negated":
+        other["wrench"].update(force_sign=-other["wrench"].get("force_sign", 1),
+                               moment_Nm=-other["wrench"]["moment_Nm"])
+    else:
+        d["trajectory"] = {"kind": "circle", "center_m": [0.0, 0.0], "radius_m": 0.03, "start_deg": 0.0,
+                           "end_deg": 90.0, "poses": 41, "speed_m_s": 0.005, "phi_deg": 30.0}
+        other = json.loads(json.dumps(d))
+        other["manipulator"]["leg_angles_deg"] = [a + 120.0 for a in d["manipulator"]["leg_angles_deg"]]
+        other["trajectory"].update(start_deg=120.0, end_deg=210.0)
+    a, b = (api.solve(api.load_scenario(x), "global", ["31"]).stats for x in (d, other))
+    assert a["lower_bound"]["certified"]["signs"]["-"]["boxes"] == 30
+    assert a["lower_bound_N"] == pytest.approx(b["lower_bound_N"], rel=1e-9)
+    assert a["gap"] == pytest.approx(b["gap"], rel=1e-6, abs=1e-9)
+
+
+def test_a_spent_budget_gives_a_proved_figure_that_only_rises_with_the_budget(seed41):
+    """Best first: the figure of a spent budget is the least bound of the boxes left, below the
+    closed figure, and a larger budget never lowers it."""
+    model, tr, F = seed41
+    runs = [cert.certified_bound(model, tr, F, ("31",), STROKE, MARGIN, 1.0, 0.014, max_held_boxes=b)
+            for b in (3, 12, 10_000)]
+    assert [r["closed"] for r in runs] == [False, False, True]
+    assert [r["boxes"] for r in runs[:2]] == [3, 12]
+    assert runs[0]["N"] <= runs[1]["N"] <= runs[2]["N"] <= runs[2]["upper_N"]
+    assert runs[0]["N"] < runs[2]["N"]

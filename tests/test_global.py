@@ -232,9 +232,9 @@ def _assert_same_results(a, b):
         for k in ("max_force_N", "max_force_between_steps_N", "energy_J"):
             assert getattr(x, k) == pytest.approx(getattr(y, k), rel=1e-9), (x.case, k)
         assert x.singularity_crossings == y.singularity_crossings == 0
-        # the lower bound is a figure of the same problem too (its grids are in base lengths)
-        assert x.stats["lower_bound_N"] is not None
-        assert x.stats["lower_bound_N"] == pytest.approx(y.stats["lower_bound_N"], rel=1e-9), x.case
+        # the relaxation's point is a figure of the same problem too (its grids are in base lengths)
+        assert x.stats["relaxation_point_N"] is not None
+        assert x.stats["relaxation_point_N"] == pytest.approx(y.stats["relaxation_point_N"], rel=1e-9), x.case
 
 
 #: the combination whose stage 2 failed on the negated seed wrench, and one with every base joint free
@@ -359,11 +359,11 @@ def test_lower_bound_is_given_and_never_above_the_result(fixed):
     res = api.solve(sc, "global", fixed)
     assert res.ok, res.status
     st = res.stats
-    bound = st["lower_bound_N"]
-    assert bound is not None and 0 < bound <= res.max_force_N * (1 + 1e-9)
-    assert st["gap"] == pytest.approx((res.max_force_N - bound) / res.max_force_N, abs=1e-12)
+    point = st["relaxation_point_N"]
+    assert point is not None and 0 < point <= res.max_force_N * (1 + 1e-9)
+    assert st["lower_bound_N"] is None and st["gap"] is None  # no certificate asked: no bound claimed
     signs = st["lower_bound"]["signs"]
-    assert min(e["N"] for e in signs.values()) == bound
+    assert min(e["N"] for e in signs.values()) == point
     for e in signs.values():
         assert {"grid_N", "N", "iterations", "solves", "rounds", "poses_refined", "ipopt", "solve_s"} <= set(e)
         assert e["rounds"] >= 1 and e["solves"] >= 1 and e["poses_refined"] >= 1
@@ -387,7 +387,7 @@ def test_lower_bound_is_never_above_a_verified_trajectory(monkeypatch):
     sc = S.from_dict(d | {"cases": [{"method": "global", "fixed": ["31"]}]})
     res = api.solve(sc, "global", ["31"])
     assert res.ok, res.status
-    assert res.stats["lower_bound_N"] <= res.max_force_N * (1 + 1e-9)
+    assert res.stats["relaxation_point_N"] <= res.max_force_N * (1 + 1e-9)
     own = res.stats["lower_bound"]["signs"]["+" if res.stats["det_sign"] > 0 else "-"]
     assert own["grid_N"] is None or own["N"] < own["grid_N"]  # the result's sign: below the grid point
 
@@ -662,6 +662,7 @@ def test_a_turned_figure_eight_gives_the_same_numbers(tmp_path, turn_deg, legs):
 
     here = Path(__file__).parent / "scenarios"
     d = yaml.safe_load((here / "figure_eight.yaml").read_text())
+    d.setdefault("solver", {})["certify_bound"] = False  # the certificate's turn: tests/test_certificate.py
     d["trajectory"]["path"] = str(here / "figure_eight_101.csv")
     xy = np.loadtxt(here / "figure_eight_101.csv", delimiter=",", skiprows=1)
     c, s = np.cos(np.radians(turn_deg)), np.sin(np.radians(turn_deg))
@@ -673,11 +674,11 @@ def test_a_turned_figure_eight_gives_the_same_numbers(tmp_path, turn_deg, legs):
     combos = [(), ("31",)]
     for x, y in zip(_global_cases(d, combos), _global_cases(rot, combos), strict=True):
         assert x.ok and x.status == y.status, (x.case, x.status, y.status)
-        assert x.stats["lower_bound_N"] is not None
+        assert x.stats["relaxation_point_N"] is not None
         for k in ("max_force_N", "max_force_between_steps_N", "energy_J"):
             assert getattr(x, k) == pytest.approx(getattr(y, k), rel=1e-9), (x.case, k)
         assert x.stats["stage2"]["iterations"] == y.stats["stage2"]["iterations"], x.case
-        assert x.stats["lower_bound_N"] == pytest.approx(y.stats["lower_bound_N"], rel=1e-9), x.case
+        assert x.stats["relaxation_point_N"] == pytest.approx(y.stats["relaxation_point_N"], rel=1e-9), x.case
 
 
 def test_a_stage1_solve_that_ends_above_its_start_is_retried_with_the_adaptive_update():

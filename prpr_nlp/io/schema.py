@@ -192,16 +192,20 @@ SOLVER_KEYS = {
     "segment_points": (number(integer=True, nonneg=True, hi=50), 0),
     "segment_refine": (number(integer=True, nonneg=True, hi=20), 0),
     "segment_tol": (number(nonneg=True, hi=1.0), 0.002),
-    # global: the problem without coupling between poses, its value in stats (lower_bound_N, gap)
+    # global: the problem without coupling between poses: the value of its best point found in stats
+    # (relaxation_point_N), and with certify_bound its proved bound (lower_bound_N, gap)
     "lower_bound": (boolean, True),
     # its fine grid of the held base lengths, around the DP grid's best points: the relaxation's
     # value moves steeply with them (seed, 11 and 31 held: 395.65 N on the 14 mm grid, 373.48 N
     # on 2 mm; the reported bound was 387.31 N, above a point of the relaxation)
     "bound_grid_m": (number(positive=True, hi=0.1), 0.002),
     # global: prove a lower bound of the same relaxation by branch and bound on the base lengths
-    # (stats certified_bound_N, certified_gap; methods/certificate.py): seconds with none held, a
-    # minute or more with held lengths (docs/whole_trajectory_evidence.md, section 15)
-    "certify_bound": (boolean, False),
+    # (stats lower_bound_N, gap; methods/certificate.py): seconds with none or one held, up to a
+    # minute with more (docs/whole_trajectory_evidence.md, section 16); false: no bound is claimed
+    "certify_bound": (boolean, True),
+    # its budget: boxes of held lengths a sign of det(J2), taken best first; once spent the figure is
+    # the least bound of the boxes left, proved but lower (stats lower_bound.certified: closed false)
+    "certify_boxes": (number(integer=True, positive=True, hi=1_000_000), 500),
     # keep the sign of det(J2) in every PPMP step, |det(J2)| >= guard_margin
     "singularity_guard": (boolean, False),
     "guard_margin": (number(positive=True, hi=1.0), 0.002),

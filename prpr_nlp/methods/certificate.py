@@ -25,6 +25,7 @@ certificate holds for continuous base lengths, not only for tabled ones.
 
 from __future__ import annotations
 
+import heapq
 import itertools
 
 import numpy as np
@@ -242,7 +243,7 @@ MAX_HELD_BOXES = 2_000
 
 
 def certified_bound(model, tr, F, fixed, stroke, margin, sign, coarse, tol=TOL, max_boxes=MAX_BOXES,
-                    held_tol=None):
+                    held_tol=None, cutoff=np.inf, max_held_boxes=None):
     """A proved lower bound of the relaxation over every pose for ``sign``, ``min_h max_k m_k(h)``,
     and a value of a point of it: ``{"N", "upper_N", "boxes", "poses"}``.
 
@@ -251,10 +252,15 @@ def certified_bound(model, tr, F, fixed, stroke, margin, sign, coarse, tol=TOL, 
     :data:`TOP_POSES` and at most :data:`MAX_POSES` (every one at the finest cells), while one may
     still raise the box's bound, so that as the box shrinks its bound tends to the relaxation's value
     there. The upper value is the largest, over every pose, of those poses' best centres and the
-    others' grid values. Without held lengths one box: the poses are independent."""
+    others' grid values. Without held lengths one box: the poses are independent.
+
+    ``cutoff``: the most the caller needs proved (the other sign's bound: the smaller of the two is the
+    figure); a box proved above it is not split further, and ``N`` is then at least ``cutoff`` or below
+    it by a proof."""
     free = free_indices(fixed)
     held = [i for i in range(3) if i not in free]
     held_tol = HELD_TOL[len(held)] if held_tol is None else held_tol
+    max_held_boxes = MAX_HELD_BOXES if max_held_boxes is None else max_held_boxes
     g = np.linspace(*stroke, CELLS + 1)
     tables, coarse_tab = {}, coarse_tables(model, tr, F, stroke, coarse)
 
@@ -266,57 +272,66 @@ def certified_bound(model, tr, F, fixed, stroke, margin, sign, coarse, tol=TOL, 
             tables.update({k: (tab, j) for j, k in enumerate(new)})
         return [tables[k] for k in ks]
 
-    boxes = [(tuple((0, CELLS) for _ in held), 0.0)]  # (box, its parent's bound)
-    upper, floor, seen, used, weakest, upper_h = np.inf, np.inf, 0, set(), None, None
-    while boxes and seen < MAX_HELD_BOXES:
-        nxt = []
-        for hb, _ in boxes:
-            seen += 1
-            cells = dict(zip(held, hb))
-            h_c = np.array([g[(a + b) // 2] for a, b in hb])
-            vals = pose_values(model, tr, F, fixed, stroke, margin, coarse, h_c, sign, coarse_tab)
-            order = np.argsort(-vals, kind="stable")
-            # poses in decreasing grid value, while one may still raise the box's bound: a pose's own
-            # bound is at most its grid value (a value of a point), so one below the bound cannot
-            lows, ups, done = [0.0], [], []
-            finest = not held or max(b - a for a, b in hb) <= 1  # a cell: every pose that may raise it
-            queue = [int(k) for k in (order if finest else order[:MAX_POSES])]
-            while queue:
-                # the next poses that the loop below may take (vals decrease, max(lows) only grows), together
-                n = max(TOP_POSES - len(done), 0)
-                n += sum(1 for _ in itertools.takewhile(lambda k: vals[k] > max(lows) * (1 + tol),
-                                                        queue[n:n + BATCH_POSES]))
-                chunk, queue = queue[:max(n, 1)], queue[max(n, 1):]
-                found = pose_minima(table_of(chunk), sign, margin, stroke, cells, free, tol, max_boxes,
-                                    stop_above=upper, min_width=min(b - a for a, b in hb) if held else 1)
-                stop = False
-                for k, (lo_k, up_k, _) in zip(chunk, found):  # as one pose at a time would have taken them
-                    if len(done) >= TOP_POSES and vals[k] <= max(lows) * (1 + tol):
-                        stop = True
-                        break
-                    lows.append(lo_k)
-                    ups.append(up_k)
-                    done.append(k)
-                    used.add(k)
-                    if lo_k > upper:
-                        stop = True
-                        break
-                if stop:
+    def box_bound(hb, upper):
+        """A held box's proved bound, and the value of the point at its centre (None if not taken)."""
+        cells = dict(zip(held, hb))
+        h_c = np.array([g[(a + b) // 2] for a, b in hb])
+        vals = pose_values(model, tr, F, fixed, stroke, margin, coarse, h_c, sign, coarse_tab)
+        order = np.argsort(-vals, kind="stable")
+        # poses in decreasing grid value, while one may still raise the box's bound: a pose's own
+        # bound is at most its grid value (a value of a point), so one below the bound cannot
+        lows, ups, done = [0.0], [], []
+        finest = not held or max(b - a for a, b in hb) <= 1  # a cell: every pose that may raise it
+        queue = [int(k) for k in (order if finest else order[:MAX_POSES])]
+        while queue:
+            # the next poses that the loop below may take (vals decrease, max(lows) only grows), together
+            n = max(TOP_POSES - len(done), 0)
+            n += sum(1 for _ in itertools.takewhile(lambda k: vals[k] > max(lows) * (1 + tol),
+                                                    queue[n:n + BATCH_POSES]))
+            chunk, queue = queue[:max(n, 1)], queue[max(n, 1):]
+            found = pose_minima(table_of(chunk), sign, margin, stroke, cells, free, tol, max_boxes,
+                                stop_above=min(upper, cutoff), min_width=min(b - a for a, b in hb) if held else 1)
+            for k, (lo_k, up_k, _) in zip(chunk, found):  # as one pose at a time would have taken them
+                if len(done) >= TOP_POSES and vals[k] <= max(lows) * (1 + tol):
+                    queue = []
                     break
-            lb = max(lows)
-            if lb <= upper:  # the held lengths at this box's centre: a point of the relaxation
-                at = max(max(ups), float(np.delete(vals, done).max(initial=-np.inf)))
-                if at < upper:
-                    upper, upper_h = at, h_c.tolist()
-            widest = max(range(len(held)), key=lambda q: hb[q][1] - hb[q][0]) if held else None
-            if held and lb < upper * (1 - held_tol) and hb[widest][1] - hb[widest][0] > 1:
-                m = (hb[widest][0] + hb[widest][1]) // 2
-                for part in ((hb[widest][0], m), (m, hb[widest][1])):
-                    nxt.append((hb[:widest] + (part,) + hb[widest + 1:], lb))
-            elif lb < floor:
-                floor, weakest = lb, [float(g[(a + b) // 2]) for a, b in hb]
-        boxes = nxt
-    for _, parent in boxes:  # the budget spent: a box left is bounded by its parent's bound, which covers it
-        floor = min(floor, parent)
-    return {"N": min(floor, upper), "upper_N": upper, "boxes": seen, "poses": len(used), "closed": not boxes,
+                lows.append(lo_k)
+                ups.append(up_k)
+                done.append(k)
+                used.add(k)
+                if lo_k > min(upper, cutoff):
+                    queue = []
+                    break
+        lb = max(lows)
+        # the held lengths at this box's centre: a point of the relaxation
+        at = max(max(ups), float(np.delete(vals, done).max(initial=-np.inf))) if lb <= upper else None
+        return lb, at, h_c.tolist()
+
+    # best first: the open box of least bound is split next, so that a budget spent leaves the
+    # figure (the least bound of the boxes open) as high as that budget can make it
+    ties = itertools.count(1)  # equal bounds: the box made first first
+    heap = [(0.0, 0, tuple((0, CELLS) for _ in held))]  # (its parent's bound, order, box)
+    upper, floor, seen, used, weakest, upper_h = np.inf, np.inf, 0, set(), None, None
+    while heap and seen < max_held_boxes:
+        if heap[0][0] >= min(upper * (1 - held_tol), cutoff):  # every box open is proved within the tolerance
+            break
+        parent, _, hb = heapq.heappop(heap)
+        seen += 1
+        lb, at, h_c = box_bound(hb, upper)
+        lb = max(lb, parent)  # the parent's bound covers its part too: a spent budget's figure never falls
+        if at is not None and at < upper:
+            upper, upper_h = at, h_c
+        widest = max(range(len(held)), key=lambda q: hb[q][1] - hb[q][0]) if held else None
+        if held and lb < min(upper * (1 - held_tol), cutoff) and hb[widest][1] - hb[widest][0] > 1:
+            m = (hb[widest][0] + hb[widest][1]) // 2
+            for part in ((hb[widest][0], m), (m, hb[widest][1])):
+                heapq.heappush(heap, (lb, next(ties), hb[:widest] + (part,) + hb[widest + 1:]))
+        elif lb < floor:
+            floor, weakest = lb, [float(g[(a + b) // 2]) for a, b in hb]
+    # a box left open is bounded by its parent's bound, which covers it
+    left = heap[0][0] if heap else np.inf
+    closed = left >= min(upper * (1 - held_tol), cutoff)
+    if left < floor:
+        floor, weakest = left, [float(g[(a + b) // 2]) for a, b in heap[0][2]]
+    return {"N": min(floor, upper), "upper_N": upper, "boxes": seen, "poses": len(used), "closed": bool(closed),
             "weakest_h_m": weakest, "upper_h_m": upper_h}

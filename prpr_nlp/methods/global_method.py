@@ -295,11 +295,14 @@ def run_global(scenario, case, model, tr, F) -> Solution:
     stats["final_solve_s"] = next((x["solve_s"] for x in tried if f"ipopt[{x['start']}]" == label),
                                   next((x["solve_s"] for x in seg_tried if f"segments[{x['start']}]" == label), 0.0))
     if s.lower_bound:
-        bound = lower_bound(scenario, case, model, tr, F, stats, (rho1, sg), [(c[2], c[3]) for c in candidates])
+        # the grid search's figure is the value of a point of the relaxation: an upper estimate of its
+        # value, once above a point found later (section 15 of docs/whole_trajectory_evidence.md); only
+        # the certificate's is a lower bound
+        point, proved = lower_bound(scenario, case, model, tr, F, stats, (rho1, sg),
+                                    [(c[2], c[3]) for c in candidates])
         result = max_force(pose_table(model, tr, F, rho1))
-        stats["lower_bound_N"] = bound
-        stats["gap"] = None if bound is None else (result - bound) / result
-        if stats.get("certified_bound_N") is not None:
-            stats["certified_gap"] = (result - stats["certified_bound_N"]) / result
+        stats["relaxation_point_N"] = point
+        stats["lower_bound_N"] = proved
+        stats["gap"] = None if proved is None else (result - proved) / result
     stats["checks_s"] = _CHECK_TIME[0]
     return Solution(rho1=rho1, status=status, message=message, stats=stats)

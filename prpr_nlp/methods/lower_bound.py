@@ -39,7 +39,10 @@ BOUND_TOL = 1e-6
 
 
 def lower_bound(scenario, case, model, tr, F, stats, result=None, known=()):
-    """The problem without coupling between poses (no velocity limits, no leg-swing limit;
+    """``(estimate, proved)``: the value of the best point found of the relaxation below, and the
+    certificate's bound of it (``solver.certify_bound``; else None).
+
+    The relaxation is the problem without coupling between poses (no velocity limits, no leg-swing limit;
     each pose's best on its own, the held lengths shared, one sign of det(J2) kept at
     every pose), at the poses only: its value is at most the NLP's, whatever
     ``segment_points``.
@@ -137,20 +140,28 @@ def lower_bound(scenario, case, model, tr, F, stats, result=None, known=()):
     stats["lower_bound"] = {"grid_m": s.dp_grid_m, "bound_grid_m": s.bound_grid_m, "window_points": BOUND_WINDOW_POINTS,
                             "grid_s": grid_s, "signs": per_sign, "s": time.perf_counter() - t0}
     if s.certify_bound:
-        stats["certified_bound_N"] = _certify(model, tr, F, case.fixed, (lo, hi), margin, s.dp_grid_m, stats)
-    return bound
+        # the sign of the lower estimate first: the other then needs proving only up to its bound
+        found = {1.0 if k == "+" else -1.0: v["N"] for k, v in per_sign.items() if v["N"] is not None}
+        first = min(found, key=found.get) if found else 1.0
+        return bound, _certify(model, tr, F, case.fixed, (lo, hi), margin, s.dp_grid_m, stats, first,
+                               s.certify_boxes)
+    return bound, None
 
 
-def _certify(model, tr, F, fixed, stroke, margin, coarse, stats):
+def _certify(model, tr, F, fixed, stroke, margin, coarse, stats, first=1.0, boxes=None):
     """The proved bound of the relaxation (:func:`~prpr_nlp.methods.certificate.certified_bound`), both
-    signs of det(J2) (a sign without a point of it is proved empty: +inf); ``stats["lower_bound"]
-    ["certified"]`` says how. None if the model's columns are not of the form it assumes."""
+    signs of det(J2) (a sign without a point of it is proved empty: +inf), sign ``first`` first and the
+    other only up to its bound; ``stats["lower_bound"]["certified"]`` says how. None if the model's
+    columns are not of the form it assumes."""
     t0 = time.perf_counter()
-    out = {"cells": CELLS, "tol": TOL, "signs": {}}
+    out = {"cells": CELLS, "tol": TOL, "max_held_boxes": boxes, "signs": {}}
     try:
-        for sg in (1.0, -1.0):
-            out["signs"]["+" if sg > 0 else "-"] = certified_bound(model, tr, F, fixed, stroke, margin - 1e-6, sg,
-                                                                     coarse)
+        cutoff = np.inf
+        for sg in sorted((1.0, -1.0), key=lambda v: v != first):  # the other sign needs proving only to the first's
+            r = certified_bound(model, tr, F, fixed, stroke, margin - 1e-6, sg, coarse, cutoff=cutoff,
+                                max_held_boxes=boxes)
+            out["signs"]["+" if sg > 0 else "-"] = r
+            cutoff = min(cutoff, r["N"])
     except ArithmeticError as exc:
         out["error"] = str(exc)
     out["s"] = time.perf_counter() - t0

@@ -70,6 +70,7 @@ class GlobalSettings:
     lower_bound: bool  # compute the uncoupled lower bound
     bound_grid_m: float  # the lower bound's fine grid of the held lengths
     certify_bound: bool  # prove a lower bound of the relaxation (methods/certificate.py)
+    certify_boxes: int  # the certificate's budget of held boxes a sign
     threads: int  # parallel evaluations (0: automatic)
 
     @classmethod
