@@ -182,8 +182,10 @@ CASE_PHASES = ("init_s", "build_s", "stage1_s", "stage2_s", "bound_s", "checks_s
 
 
 def _phases(st) -> list[float]:
+    bound = st.get("lower_bound") or {}  # the grid search, and the certificate after it
     return [st.get("initialiser_s", 0.0), st.get("build_s", 0.0), st.get("stage1_solve_s", 0.0),
-            (st.get("stage2") or {}).get("solve_s", 0.0), (st.get("lower_bound") or {}).get("s", 0.0),
+            (st.get("stage2") or {}).get("solve_s", 0.0),
+            bound.get("s", 0.0) + (bound.get("certified") or {}).get("s", 0.0),
             st.get("checks_s", 0.0)]
 
 

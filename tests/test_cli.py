@@ -130,6 +130,10 @@ BAD = [
      "length (at most 160), got 0.0001"),
     ("bound grid negative", (("solver", "bound_grid_m"), -0.002),
      "error: solver.bound_grid_m: must be positive, got -0.002"),
+    ("certificate budget zero", (("solver", "certify_boxes"), 0),
+     "error: solver.certify_boxes: must be positive, got 0"),
+    ("certificate budget fractional", (("solver", "certify_boxes"), 2.5),
+     "error: solver.certify_boxes: must be an integer, got 2.5"),
 ]
 
 

@@ -284,10 +284,13 @@ def certified_bound(model, tr, F, fixed, stroke, margin, sign, coarse, tol=TOL, 
         finest = not held or max(b - a for a, b in hb) <= 1  # a cell: every pose that may raise it
         queue = [int(k) for k in (order if finest else order[:MAX_POSES])]
         while queue:
-            # the next poses that the loop below may take (vals decrease, max(lows) only grows), together
-            n = max(TOP_POSES - len(done), 0)
-            n += sum(1 for _ in itertools.takewhile(lambda k: vals[k] > max(lows) * (1 + tol),
-                                                    queue[n:n + BATCH_POSES]))
+            # the next poses that the loop below may take (vals decrease, max(lows) only grows), together:
+            # the first TOP_POSES, then those still above the bound so far (looking further ahead ran poses
+            # the rule then dropped: with nothing held, each a whole branch and bound; quickstart 19.8 -> 6.9 s)
+            n = TOP_POSES - len(done)
+            if n <= 0:
+                n = sum(1 for _ in itertools.takewhile(lambda k: vals[k] > max(lows) * (1 + tol),
+                                                       queue[:BATCH_POSES]))
             chunk, queue = queue[:max(n, 1)], queue[max(n, 1):]
             found = pose_minima(table_of(chunk), sign, margin, stroke, cells, free, tol, max_boxes,
                                 stop_above=min(upper, cutoff), min_width=min(b - a for a, b in hb) if held else 1)
