@@ -64,7 +64,8 @@ def test_load_results_from_a_folder_the_command_line_wrote(tmp_path):
 
 def test_import_changes_no_environment_variable_and_no_backend():
     code = ("import os, sys; env = dict(os.environ); import prpr_nlp; "
-            "sc = prpr_nlp.load_scenario(prpr_nlp.configs_dir() / 'quickstart.yaml'); "
+            "sc = prpr_nlp.load_scenario(prpr_nlp.configs_dir() / 'quickstart.yaml', "
+            "solver={'certify_bound': False}); "  # the environment, not the bound (seconds with three held)
             "prpr_nlp.solve(sc, method='global', fixed=['11', '21', '31']); "
             "assert dict(os.environ) == env, set(os.environ.items()) ^ set(env.items()); "
             "assert 'matplotlib' not in sys.modules, 'solving loads no matplotlib'")

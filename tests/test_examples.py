@@ -36,9 +36,8 @@ def test_the_examples_are_the_three_concepts():
 def test_every_config_runs(config, tmp_path):
     """At 41 poses (the quick start at its own 101), every case of the file, into a folder, read back."""
     poses = {} if config.name == "quickstart.yaml" else {"trajectory": {"poses": 41}}
-    # the certificate's budget cut to 20 boxes of held lengths (a minute a combination at the default's
-    # 500 with two or three held): its path runs, proved but lower (tests/test_certificate.py proves it)
-    sc = prpr_nlp.load_scenario(config, **poses, solver={"certify_boxes": 20})
+    # without the certified bound (seconds to a minute a combination): tests/test_certificate.py runs it
+    sc = prpr_nlp.load_scenario(config, **poses, solver={"certify_bound": False})
     run = prpr_nlp.run(sc, out=tmp_path / "out", jobs=2)
     assert len(run) == len(sc.cases)
     # 41 poses 9 degrees apart are a coarser problem than the file's: an iteration budget may run out, or a

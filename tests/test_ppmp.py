@@ -4,6 +4,7 @@ import json
 
 import numpy as np
 import pytest
+import yaml
 
 from conftest import recheck_case, run_cli, spiral_dict, write_yaml
 from prpr_nlp.io import scenario as S
@@ -126,9 +127,15 @@ def test_printed_starts_reproduce_table1_full_trajectory(fixed):
 @pytest.fixture(scope="module")
 def table1_run(tmp_path_factory):
     """The seed scenario, every case, run through the command line as a user would (several minutes)."""
+    root = S.Path(__file__).resolve().parents[1]
     out = tmp_path_factory.mktemp("table1") / "results"
-    p = run_cli("run", "configs/spiral.yaml", "--out", out, cwd=str(S.Path(__file__).resolve().parents[1]),
-                timeout=1200)
+    # the file as it is but for the certified bound (a minute of the run; its figures: tests/test_certificate.py
+    # and test_global.test_seed_lower_bound_is_below_a_known_point_of_its_relaxation)
+    d = yaml.safe_load((root / "configs" / "spiral.yaml").read_text())
+    d["solver"]["certify_bound"] = False
+    scenario = out.parent / "spiral.yaml"
+    scenario.write_text(yaml.safe_dump(d, sort_keys=False))
+    p = run_cli("run", scenario, "--out", out, cwd=str(root), timeout=1200)
     assert p.returncode == 0, p.stderr
     return out, p, {c["case"]: c for c in json.loads((out / "summary.json").read_text())["cases"]}
 

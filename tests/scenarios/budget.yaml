@@ -30,6 +30,7 @@ cases:
   - {id: ppmp_given, method: ppmp, initial: given, initial_rho1_m: [0.054, 0.202, 0.290]}
 
 solver:
+  certify_bound: false          # a status under test, not the bound
   ipopt_max_iter: 1
   stage2_max_iter: 1
   global_refine: 1

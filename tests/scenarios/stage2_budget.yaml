@@ -29,6 +29,7 @@ cases:
   - {id: global_none, method: global}
 
 solver:
+  certify_bound: false          # a status under test, not the bound
   ipopt_max_iter: 500
   stage2_max_iter: 1
   global_refine: 1
