@@ -76,7 +76,7 @@ def run_case(poses: int, grid: float, refine: int, fixed: tuple, lower: bool) ->
 
     sc = prpr_nlp.load_scenario(CONFIG, trajectory={"poses": poses},
                                 solver={"dp_grid_m": grid, "global_refine": refine, "segment_points": 0,
-                                        "lower_bound": lower})
+                                        "segment_refine": 0, "lower_bound": lower})
     res = prpr_nlp.solve(sc, "global", list(fixed))
     st = res.stats
     dp = st.get("dp_N") or {}
@@ -224,7 +224,8 @@ def note(rows: list[list], studies: dict, base: dict, info: dict) -> str:
     stopped = [f"{r[0]} {r[1]} `{r[2]}`" for r in rows if str(r[COL["status"]]).startswith("stopped")]
     base_txt = ", ".join(f"{k} {v}" for k, v in base.items())
     tail = [f"Base case: {base_txt} (the rows with these values are one run, shown in each study); "
-            "`solver.segment_points: 0` (the poses only, the paper's problem) and `solver.lower_bound: "
+            "`solver.segment_points: 0`, `solver.segment_refine: 0` (the poses only, the paper's problem) and "
+            "`solver.lower_bound: "
             f"{str(info['lower']).lower()}`"
             + ("" if info["lower"] else " (not needed here: the study compares the optimum itself, so "
                "`lower_bound_N` is empty)") + ". "

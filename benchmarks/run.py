@@ -165,7 +165,7 @@ def _global_case(sc, fixed):
 
 def _global_settings() -> dict:
     """Solver overrides for the global suite, from ``PRPR_BENCH_SOLVER`` (``key=value,...``),
-    e.g. ``segment_points=0`` for the poses-only problem."""
+    e.g. ``segment_refine=0`` for the poses-only problem (the default refines at the segments' peaks)."""
     out = {}
     for item in filter(None, os.environ.get("PRPR_BENCH_SOLVER", "").split(",")):
         k, v = item.split("=")
@@ -181,10 +181,22 @@ CASE_SCALING_HEADER = ["poses", "status", "max_N", "between_steps_N", "energy_J"
 CASE_PHASES = ("init_s", "build_s", "stage1_s", "stage2_s", "bound_s", "checks_s")
 
 
+def _stage2_s(st) -> float:
+    """Stage 2's IPOPT time: its solve and its refinement's passes."""
+    s2 = st.get("stage2") or {}
+    return s2.get("solve_s", 0.0) + sum(x["solve_s"] for x in s2.get("refine", []))
+
+
+def _stage2_iterations(st) -> int:
+    """Stage 2's IPOPT iterations: its solve's and its refinement passes'."""
+    s2 = st.get("stage2") or {}
+    return (s2.get("iterations") or 0) + sum(x["iterations"] for x in s2.get("refine", []))
+
+
 def _phases(st) -> list[float]:
     bound = st.get("lower_bound") or {}  # the grid search, and the certificate after it
     return [st.get("initialiser_s", 0.0), st.get("build_s", 0.0), st.get("stage1_solve_s", 0.0),
-            (st.get("stage2") or {}).get("solve_s", 0.0),
+            _stage2_s(st),
             bound.get("s", 0.0) + (bound.get("certified") or {}).get("s", 0.0),
             st.get("checks_s", 0.0)]
 
@@ -223,13 +235,14 @@ def bench_global(repeats: int) -> None:
         rows.append([fixed_tag(fixed), res.status, res.max_force_N, res.max_force_between_steps_N, res.energy_J,
                      res.singularity_crossings, st.get("lower_bound_N"), st.get("gap"), _closed(st),
                      st.get("relaxation_point_N"), st.get("segment_points", 0), *ph,
-                     sum(x["iterations"] for x in st.get("starts", [])), st.get("stage2", {}).get("iterations"),
+                     sum(x["iterations"] for x in st.get("starts", [])), _stage2_iterations(st),
                      med, lo, hi, statistics.median(cpus)])
     note = (f"{repeats} run(s) per combination, one at a time in one process (--jobs 1 conditions); medians. "
             "Phases: `init_s` the DP and the PPMP starts, `build_s` symbolic construction and nlpsol creation "
             "(refinement rebuilds included), `stage1_s` every stage-1 IPOPT solve (refinement included), "
-            "`stage2_s` the stage-2 solve, `bound_s` the uncoupled lower bound (the grid search and the "
-            "certificate), `checks_s` the checks through the model. `lower_bound_N`: the certificate's proved "
+            "`stage2_s` the stage-2 solve (its refinement passes included), `bound_s` the uncoupled lower bound "
+            "(the grid search and the certificate), `checks_s` the checks through the model. "
+            "`lower_bound_N`: the certificate's proved "
             "bound, `closed` whether it closed within its budget (else proved but lower), `point_N` the grid "
             "search's value of a point of the relaxation (`relaxation_point_N`, not a bound). "
             "`points`: interior segment points in the final NLP. `cpu_s`: this process's CPU time "
@@ -406,7 +419,7 @@ def _case_one(poses: int, repeats: int) -> dict:
         phases.append(_phases(res.stats))
         runs.append((res.status, res.max_force_N, res.energy_J))
     st = res.stats
-    it2 = (st.get("stage2") or {}).get("iterations") or 0
+    it2 = _stage2_iterations(st)
     ph = [statistics.median(p[q] for p in phases) for q in range(len(CASE_PHASES))]
     return {"poses": poses, "status": res.status, "max_N": res.max_force_N,
             "between_steps_N": res.max_force_between_steps_N, "energy_J": res.energy_J,

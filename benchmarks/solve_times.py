@@ -45,6 +45,8 @@ def solves(summary: Path):
         s2 = st.get("stage2")
         if s2:
             yield s2["solve_s"], s2["iterations"], s2["ipopt"], point, c["case"], "stage 2"
+            for x in s2.get("refine", []):
+                yield x["solve_s"], x["iterations"], x["ipopt"], point, c["case"], "stage 2 refinement pass"
 
 
 def main(argv=None) -> int:

@@ -76,9 +76,10 @@ solver:
   second_stage: energy          # global: then minimise energy (or tau2, or none)
   force_slack: 0.005            # global stage 2 keeps the max force within 0.5 % of stage 1
   stage2_max_iter: 2000         # global: IPOPT budget of stage 2
-  segment_points: 0             # global: interior points per segment where |tau| <= t too (0: at the poses
-                                #   only, the paper's problem; docs/whole_trajectory_evidence.md)
-  segment_refine: 0             # global: passes adding points at each segment's peak above t (also alone)
+  segment_points: 0             # global: interior points per segment where |tau| <= t too (0: none on
+                                #   every segment; docs/whole_trajectory_evidence.md)
+  segment_refine: 6             # global: passes adding points at each segment's peak above t (also alone):
+                                #   the force bounded along the whole path; 0: at the poses only, the paper's
   segment_tol: 0.002            # global: the relative excess a segment may have before it is refined
   lower_bound: true             # global: the problem without coupling between poses, in the stats
   bound_grid_m: 0.002           # global: its fine grid of the held lengths, around the DP grid's best points

@@ -14,12 +14,15 @@ ROOT = Path(__file__).resolve().parents[1]
 SPIRAL = ROOT / "configs" / "spiral.yaml"
 
 
-def spiral_dict(poses=None, certify=False, **sections):
+def spiral_dict(poses=None, certify=False, refine=False, **sections):
     """configs/spiral.yaml as a dict, with optional section overrides; without the certified bound
     unless ``certify`` (seconds to a minute a case with held lengths: tests/test_certificate.py and the
-    tests of the bound ask for it)."""
+    tests of the bound ask for it), and without the refinement at the segments' peaks unless
+    ``refine`` (the poses-only problem, the paper's; the refinement's tests ask for it)."""
     d = yaml.safe_load(SPIRAL.read_text())
     d["solver"]["certify_bound"] = certify
+    if not refine:
+        d["solver"]["segment_refine"] = 0
     if poses is not None:
         d["trajectory"]["poses"] = poses
     for k, v in sections.items():

@@ -315,6 +315,46 @@ def test_refinement_alone_keeps_the_pass_of_lowest_force_along_the_path():
     assert r.max_force_between_steps_N <= st["stage1_between_N"] * (1 + slack) * (1 + tol) * (1 + 1e-9)
 
 
+def test_stage2_refines_where_it_raises_the_path():
+    """With ``segment_refine``, stage 2's energy optimum may move a peak to a segment without a
+    point: stage 2 then adds points at its own peaks and solves again (``stats.stage2.refine``),
+    instead of being turned down at once (seen: the seed, nothing held, stage 1 refined five times:
+    259.0 J kept, 103.2 J refined). 101 poses of the seed under the opposite force, 21 held: one
+    pass, kept, cheaper than its start, the path within stage 1's by the cap's room and
+    ``segment_tol``."""
+    from prpr_nlp import api
+    d = spiral_dict(101, refine=True)
+    d["wrench"]["force_sign"] = -1
+    d["solver"].update(lower_bound=False)
+    r = api.solve(S.from_dict(d), "global", ["21"])
+    st, slack, tol = r.stats, d["solver"]["force_slack"], d["solver"]["segment_tol"]
+    s2 = st["stage2"]
+    passes = s2["refine"]
+    assert r.ok and s2["kept"], (r.status, s2)
+    assert passes and all(p["segments_above"] >= 1 for p in passes)
+    # its N: the largest force at the poses and its points, the result's force at the poses among them
+    assert passes[-1]["success"] and r.max_force_N <= passes[-1]["N"] * (1 + 1e-12)
+    assert passes[0]["points"] > st["segment_points"] and "refined 1 times" in r.message
+    assert r.energy_J < s2["start_energy_J"]
+    assert r.max_force_between_steps_N <= st["stage1_between_N"] * (1 + slack) * (1 + tol) * (1 + 1e-9)
+
+
+def test_a_refinement_pass_that_crosses_a_singularity_pins_that_segment_too():
+    """201 poses of the seed, 21 held: the poses' optimum has 1,912 N between two poses; the first
+    pass's solution changes the sign of det(J2) on the next segment. It is not kept, and the next
+    pass, from the last verified solution, puts points there too: the path ends within 1 % of the
+    force the NLP bounds, at the poses and the points (before, the refinement stopped: 1,912 N along
+    the path for 242.1 N at the poses)."""
+    from prpr_nlp import api
+    d = spiral_dict(201, refine=True)
+    d["solver"].update(lower_bound=False, second_stage="none")
+    r = api.solve(S.from_dict(d), "global", ["21"])
+    first, second = r.stats["segment_refine"][:2]
+    assert r.ok and first["crossing"] and first["after_N"] is None and first["result_N"] is None
+    assert second["points"] > first["points"] and second["result_N"] is not None
+    assert r.max_force_between_steps_N <= 1.01 * r.stats["stage1_N"] < 400.0 and r.max_force_N < 400.0
+
+
 @pytest.mark.parametrize("poses,parts", [(2, 1), (2, 3), (41, 2), (41, 5)])
 def test_subdivided_keeps_the_poses_and_interpolates_between_them(poses, parts):
     tr = S.from_dict(_short(41)).build_trajectory().subset(np.arange(poses))
@@ -479,7 +519,7 @@ def test_further_dp_grids_are_starts_and_never_raise_stage_1():
     results = {}
     for grids in ([], [0.02]):
         d = _short(41) | {"cases": [{"method": "global", "fixed": ["31"], "initial": "optimise"}]}
-        d["solver"] = {"dp_start_grids_m": grids, "lower_bound": False, "second_stage": "none"}
+        d["solver"] = {"dp_start_grids_m": grids, "lower_bound": False, "second_stage": "none", "segment_refine": 0}
         sc = S.from_dict(d)
         tr = sc.build_trajectory()
         results[len(grids)] = run_case(sc, sc.cases[0], tr, sc.build_wrench(tr))
@@ -516,7 +556,7 @@ def test_diverging_multipliers_are_reported_and_never_called_a_success(monkeypat
     from prpr_nlp.runner import run_case
     monkeypatch.setattr(ipopt_monitor, "MULTIPLIER_CAP", 1e-3)
     d = _short(41) | {"cases": [{"method": "global"}]}
-    d["solver"] = {"lower_bound": False}
+    d["solver"] = {"lower_bound": False, "segment_refine": 0}
     sc = S.from_dict(d)
     tr = sc.build_trajectory()
     r = run_case(sc, sc.cases[0], tr, sc.build_wrench(tr))
@@ -534,7 +574,7 @@ def _stage2_case(monkeypatch=None, fixed=("21", "31"), **patch):
     for name, value in patch.items():
         monkeypatch.setattr(stage2, name, value)
     d = spiral_dict(101) | {"cases": [{"method": "global", "fixed": list(fixed)}]}
-    d["solver"] = {"lower_bound": False}
+    d["solver"] = {"lower_bound": False, "segment_refine": 0}
     sc = S.from_dict(d)
     tr = sc.build_trajectory()
     return run_case(sc, sc.cases[0], tr, sc.build_wrench(tr))
@@ -636,7 +676,8 @@ def test_the_candidate_check_applies_the_nlps_leg_swing_limit():
     from prpr_nlp.methods.candidate_check import SWING_TOL_M2, check, swing_violation
     from prpr_nlp.methods.settings import GlobalSettings
 
-    sc = prpr_nlp.load_scenario(prpr_nlp.configs_dir() / "quickstart.yaml", solver={"lower_bound": False})
+    sc = prpr_nlp.load_scenario(prpr_nlp.configs_dir() / "quickstart.yaml",
+                                solver={"lower_bound": False, "segment_refine": 0})  # the poses' optimum
     r = prpr_nlp.solve(sc, "global", [])
     tr = sc.build_trajectory()
     F = sc.build_wrench(tr)
@@ -688,7 +729,7 @@ def test_a_stage1_solve_that_ends_above_its_start_is_retried_with_the_adaptive_u
     import prpr_nlp
 
     sc = prpr_nlp.load_scenario(prpr_nlp.configs_dir() / "spiral_opposite.yaml",
-                                solver={"lower_bound": False, "second_stage": "none"})
+                                solver={"lower_bound": False, "second_stage": "none", "segment_refine": 0})
     r = prpr_nlp.solve(sc, "global", ["31"])
     (first, *_) = r.stats["starts"]
     assert r.ok and first["update"] == "adaptive", first

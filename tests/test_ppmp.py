@@ -196,6 +196,13 @@ def test_table1_run_global_every_combination(table1_run):
         # stage 2: within 0.5 % of stage 1's force, and no dearer
         st = g["stats"]
         assert g["max_force_N"] <= st["stage1_N"] * 1.005 and g["energy_J"] <= st["stage1_energy_J"] + 1e-9
-    assert cases["global_fixed-none"]["max_force_N"] <= 250.0  # the paper's PPMP: 315 N, crossing
-    assert cases["global_fixed-none"]["stats"]["stage1_N"] < 240.0  # a consistent solution below 240 N
+    # the seed's default refinement bounds the force along the whole path within 1 % of its force at
+    # the poses, in every combination, below the poses-only problem's path (none held: 264.1 N)
+    for _, fixed, *_ in TABLE1[1:-1]:
+        g = cases[f"global_fixed-{fixed_tag(fixed)}"]
+        assert g["max_force_between_steps_N"] <= 1.01 * g["max_force_N"], (fixed, g["max_force_between_steps_N"])
+    none = cases["global_fixed-none"]
+    assert none["max_force_between_steps_N"] < 264.0  # the paper's PPMP: 315 N at the poses, crossing
+    # the poses-only optimum, where the refinement starts: a consistent solution below 240 N
+    assert none["stats"]["segment_refine"][0]["t_N"] < 240.0
     assert "global: start (m)" in (out / "table1.md").read_text()

@@ -27,12 +27,13 @@ from prpr_nlp.exceptions import ScenarioError  # noqa: E402
 from prpr_nlp.io.files import read_steps_csv  # noqa: E402
 from prpr_nlp.sweep.spec import load_sweep, point_id  # noqa: E402
 
-#: A light base: 101 poses, few multistarts, no energy stage, no certified bound (a case solves in about a second).
+#: A light base: 101 poses, few multistarts, no energy stage, no certified bound, the poses only (a case
+#: solves in about a second).
 BASE = {
     "name": "sweep_test",
     "trajectory": {"kind": "spiral", "poses": 101},
     "solver": {"multistart_points": 8, "local_searches": 1, "local_evaluations": 40, "global_refine": 1,
-               "dp_grid_m": 0.03, "second_stage": "none", "certify_bound": False},
+               "dp_grid_m": 0.03, "second_stage": "none", "certify_bound": False, "segment_refine": 0},
     "cases": [{"method": "ppmp", "fixed": ["11", "31"]}, {"method": "ppmp", "fixed": ["21"]},
               {"method": "global", "fixed": ["11", "31"]}, {"method": "global", "fixed": ["21"]}],
 }

@@ -181,16 +181,17 @@ SOLVER_KEYS = {
     # global: largest turn of a distal leg between two poses; keeps the straight segment
     # between poses away from rho_i2 = 0 and from the det(J2) = 0 it brings
     "max_leg_swing_deg": (number(positive=True, hi=90.0), 90.0),
-    # global: interior points per segment between poses where |tau| <= t too (0: at the poses only,
-    # the paper's problem), and passes of mesh refinement adding a point at the peak of every
-    # segment whose between-pose force exceeds t by more than segment_tol (with segment_points 0,
-    # the points of the refinement alone). Both default 0 (the paper's problem); with 1 and segment_refine 4
-    # (configs/spiral_path.yaml), every combination of the seed is bounded along the whole path within
-    # 0.21 % of its force at the poses (none fixed: 250.35 N along the path, 249.83 N at the poses;
-    # poses only: 264.1 N between poses), at 2.4 times the time (docs/whole_trajectory_evidence.md,
-    # section 11)
+    # global: interior points per segment between poses where |tau| <= t too (0: none on every
+    # segment), and passes of mesh refinement adding a point at the peak of every segment whose
+    # between-pose force exceeds t by more than segment_tol (with segment_points 0, the points of
+    # the refinement alone), for stage 1 and then for stage 2. Default 6 passes alone: on the seed
+    # every combination's force along the whole path within 0.26 % of its force at the poses (none
+    # fixed 263.0 N along the path; the poses-only problem, the paper's, segment_refine 0: 264.1 N
+    # between poses for 240.5 N at them); 6 is what the quickstart's 101 poses need (0.2 %; 6.1 %
+    # after 4). With 1 point and 4 passes (configs/spiral_path.yaml) none fixed 250.35 N along the
+    # path, at 2.4 times the time (docs/whole_trajectory_evidence.md, sections 11, 14 and 17)
     "segment_points": (number(integer=True, nonneg=True, hi=50), 0),
-    "segment_refine": (number(integer=True, nonneg=True, hi=20), 0),
+    "segment_refine": (number(integer=True, nonneg=True, hi=20), 6),
     "segment_tol": (number(nonneg=True, hi=1.0), 0.002),
     # global: the problem without coupling between poses: the value of its best point found in stats
     # (relaxation_point_N), and with certify_bound its proved bound (lower_bound_N, gap)

@@ -56,6 +56,12 @@ def check_untimed(model, tr, F, rho1, scenario, margin, points):
     return force, float(np.sign(steps["det_J2"][0]))
 
 
+def crossing_segments(model, tr, F, rho1, sign: float, samples: int) -> np.ndarray:
+    """The segments on which ``det(J2)``, sampled as :func:`check_untimed` samples it, leaves ``sign``."""
+    _, det = segment_forces(model, tr, F, rho1, np.arange(tr.n_poses - 1), samples)
+    return np.flatnonzero(np.any(np.sign(det) != sign, axis=1))
+
+
 #: Tolerance of the leg-swing check (m^2). The constraint compares products of leg vectors of about
 #: 1e-2 m^2, so this is 1e-6 of them, as the other limits' 1e-6. It is active at optima (seen:
 #: quickstart, nothing held, -5.9e-9 m^2: a leg turned by 90 degrees to IPOPT's tolerance).

@@ -13,10 +13,12 @@ starts are ranked by their own largest force, and IPOPT refines at most
 ``global_refine`` of them, each with its own sign, stopping at the first whose force is
 more than ``REFINE_WITHIN`` (1.2) times the best start's or once a verified solution is
 no worse than the next start. Every IPOPT solution is checked like a start. The best
-candidate is kept, so the result is never worse than the best feasible, consistent
+candidate is kept, so the poses' optimum is never worse than the best feasible, consistent
 start. With ``segment_points``, the forces at interior points of every segment enter
 the epigraph, and that NLP starts from the DP that charges those points too
-(:func:`_segments`); a refinement may add points where they still exceed it. Stage 2 then minimises the
+(:func:`_segments`); a refinement may add points where they still exceed it (with
+``segment_points`` 0, the default, the refinement alone, :func:`_refine`: the pass of lowest
+force along the path is kept, whatever its force at the poses). Stage 2 then minimises the
 (smoothed) energy with the max force held within ``force_slack`` of it; the lower bound
 of :mod:`prpr_nlp.methods.lower_bound` goes in the stats.
 """
@@ -31,6 +33,7 @@ from ..evaluation.case_result import Solution
 from ..evaluation.metrics import energy, max_force, pose_table, segment_peaks
 from .candidate_check import CHECK_TIME as _CHECK_TIME
 from .candidate_check import check as _check
+from .candidate_check import crossing_segments
 from .candidate_check import points as _points
 from .global_starts import best_candidate, global_starts, to_refine
 from .lower_bound import lower_bound
@@ -80,6 +83,22 @@ def _build(scenario, case, model, tr, F, extra=None, points: int | None = None) 
 REFINE_DENSE = 3
 
 
+#: The refinement alone stops once this many passes in a row ended above the lowest path so far: a
+#: walk to a worse basin does not come back (configs/spiral_opposite.yaml, nothing held: 276.6 N after
+#: the first pass, then 294.7, 292.4, 294.0, 291.2 and 290.8 N, the last pass 152 iterations in 434 s;
+#: 31 held: 278.8 and 290.5 N from 278.5 N). On the seed no pass is cut: nothing held's passes go
+#: 266.4, 262.5, 261.4, 261.5, 261.4 N from 265.8 N (docs/whole_trajectory_evidence.md, section 17).
+REFINE_PATIENCE = 2
+
+
+def with_peaks(nlp, bad, u):
+    """The refinement's points ``(k, u)``: ``nlp``'s, then on each segment of ``bad`` its peak ``u``
+    and :data:`REFINE_DENSE` evenly spaced points (a solve can move a peak along its segment)."""
+    dense = np.arange(1, REFINE_DENSE + 1) / (REFINE_DENSE + 1)
+    return (np.concatenate([nlp.segment_k, bad, np.repeat(bad, dense.size)]),
+            np.concatenate([nlp.segment_u, u[bad], np.tile(dense, bad.size)]))
+
+
 def _refine(scenario, case, model, tr, F, nlp, force, label, rho1, sg, stats, lowest_path: bool = False):
     """Mesh refinement: while some segment's between-pose force (as
     :func:`~prpr_nlp.results.max_force_between_steps` finds it) exceeds ``t`` by more
@@ -87,11 +106,13 @@ def _refine(scenario, case, model, tr, F, nlp, force, label, rho1, sg, stats, lo
     :data:`REFINE_DENSE` evenly spaced ones) and solve again, warm, from the last solution.
     Returns the last NLP and its verified solution; with ``lowest_path`` (the refinement alone,
     no point on every segment), the one of lowest force along the path, the start's included
-    (``stats["segment_refine_kept"]``: the passes behind it)."""
+    (``stats["segment_refine_kept"]``: the passes behind it), stopping once :data:`REFINE_PATIENCE`
+    passes in a row found no lower one."""
     s = GlobalSettings.of(scenario)
     margin = s.guard_margin
-    passes, extra = [], (np.zeros(0, int), np.zeros(0))
-    best = None
+    passes = []
+    best, worse = None, 0
+    pending = (np.zeros(0, int), np.zeros(0))  # points the next pass adds: see the end of the loop
     for i in range(s.segment_refine + lowest_path):  # with lowest_path, a last look at the last pass's path
         t0 = time.perf_counter()
         peak, u, _ = segment_peaks(model, tr, F, rho1, s.between_step_samples)
@@ -101,29 +122,40 @@ def _refine(scenario, case, model, tr, F, nlp, force, label, rho1, sg, stats, lo
             # solve may walk to a worse basin (seen: configs/spiral_opposite.yaml, nothing held,
             # 277.9 -> 276.6 -> 294.7 N; the seed, nothing held, 265.8 -> 266.4 -> 262.5 N)
             if passes:
-                passes[-1]["after_N"] = float(peak.max())
-            if best is None or peak.max() < best[0]:
+                passes[-1]["after_N"] = None if "crossing" in passes[-1] else float(peak.max())
+            improved = best is None or peak.max() < best[0]
+            if improved:
                 best = (peak.max(), len(passes), nlp, force, label, rho1, sg)
-            if i == s.segment_refine:
+            worse = 0 if improved else worse + 1
+            if i == s.segment_refine or worse >= REFINE_PATIENCE:
                 break
         bad = np.flatnonzero(peak > force * (1 + s.segment_tol))
         entry = {"t_N": force, "between_N": float(peak.max()), "segments_above": int(bad.size)}
         passes.append(entry)
         if not bad.size:
             break
-        # the peak, and REFINE_DENSE evenly spaced points on the same segment (a solve can move a
-        # peak along its segment)
-        dense = np.arange(1, REFINE_DENSE + 1) / (REFINE_DENSE + 1)
-        extra = (np.concatenate([extra[0], bad, np.repeat(bad, dense.size)]),
-                 np.concatenate([extra[1], u[bad], np.tile(dense, bad.size)]))
-        nlp2 = _build(scenario, case, model, tr, F, extra)
+        k, uu = with_peaks(nlp, bad, u)
+        nlp2 = _build(scenario, case, model, tr, F, (np.concatenate([k, pending[0]]), np.concatenate([uu, pending[1]])))
         r, _, st = nlp2.solve(rho1, sg, stage=0, warm=True, monotone=True)
         res = _check(model, tr, F, r, scenario, margin, _points(nlp2))
         entry.update(_record(st, res), build_s=nlp2.build_s, points=nlp2.n_segment_points)
         stats["stage1_solve_s"] += st["solve_s"]
+        if res is None and st["success"]:
+            # the solve changed the sign of det(J2) on a segment without points (201 poses of the seed,
+            # 21 held: the segment next to the one pinned): the next pass, from the last verified
+            # solution, puts points on it too
+            t0 = time.perf_counter()
+            cross = crossing_segments(model, tr, F, r, sg, s.between_step_samples)
+            _CHECK_TIME[0] += time.perf_counter() - t0
+            if cross.size:
+                entry["crossing"] = cross.tolist()[:20]
+                _, u_r, _ = segment_peaks(model, tr, F, r, s.between_step_samples)
+                pending = with_peaks(nlp2, cross, u_r)
+                continue
         if res is None or not st["success"]:
             break  # keep the last verified solution (its NLP has fewer points)
         nlp, force, label, rho1, sg = nlp2, res[0], f"refined[{label}]", r, res[1]
+        pending = (np.zeros(0, int), np.zeros(0))
     stats["segment_refine"] = passes
     if lowest_path and best is not None:
         _, stats["segment_refine_kept"], nlp, force, label, rho1, sg = best
@@ -285,8 +317,11 @@ def run_global(scenario, case, model, tr, F) -> Solution:
                + (f", then {n_seg} solves with the segment points" if s.segment_points else "") + f": {label}") + (
         "" if any_success else " (best feasible solution kept: IPOPT converged from no start)")
     if s.second_stage != "none":
+        def rebuild(nlp_, bad, u):  # stage 2's own refinement: its NLP's points and points at its peaks
+            return _build(scenario, case, model, tr, F, with_peaks(nlp_, bad, u), points=0)
+
         rho1, sg, status, words = solve_stage2(scenario, model, tr, F, nlp, candidates, (label, rho1, sg), force,
-                                               best_start, peak1, status, stats)
+                                               best_start, peak1, status, stats, rebuild)
         message += words
         stats["det_sign"] = int(sg)  # the result's: stage 2 may start from a candidate of the other sign
     stats["build_s"] = sum(n.build_s for n in _BUILT)

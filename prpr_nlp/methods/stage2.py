@@ -128,11 +128,51 @@ def _stage2_objective(model, tr, F, rho1, kind: str) -> float:
     return float(np.sum(tau ** 2) / tau.shape[0])
 
 
-def solve_stage2(scenario, model, tr, F, nlp, candidates, best, force, best_start, peak1, status, stats):
+def _refined(scenario, model, tr, F, nlp, rebuild, start, solved, cap, along, stats2):
+    """Stage 2's own mesh refinement: while stage 2's solution passes every check within the cap but
+    raises a segment above ``along``, points go at the peaks of those segments (``rebuild``) and
+    stage 2 is solved again, warm from that solution; at most ``segment_refine`` passes.
+
+    Why: stage 1's refinement bounds the segments where stage 1's peaks were; stage 2's energy
+    optimum moves a peak to a segment without a point, and was then turned down whole (seen: the
+    seed, nothing held, stage 1 refined five times: 259.0 J kept, its start's; refined twice here,
+    103.2 J). Returns ``(nlp, checked solution, its check, lam, the last pass's IPOPT stats)``,
+    ``(nlp, None, None, None, stats)`` when a pass IPOPT did not solve ends it (its start then
+    stands); ``stats2["refine"]`` lists the passes."""
+    s = GlobalSettings.of(scenario)
+    label, rho_s, sg_s = start
+    r_raw, (r2, res2, lam) = solved
+    passes = stats2["refine"] = []
+    st = None
+    while res2 is None and len(passes) < s.segment_refine:
+        t0 = time.perf_counter()
+        ok = check_untimed(model, tr, F, r_raw, scenario, s.guard_margin, points(nlp)) is not None
+        peak, u, _ = segment_peaks(model, tr, F, r_raw, s.between_step_samples) if ok else (None, None, None)
+        CHECK_TIME[0] += time.perf_counter() - t0
+        if not ok:
+            break  # not the path's rule: a check or the sign failed, which points do not mend
+        bad = np.flatnonzero(peak > along)
+        if not bad.size:
+            break
+        nlp = rebuild(nlp, bad, u)
+        r_raw, _, st = nlp.solve(r_raw, sg_s, stage=1, t_cap=cap * (1 - CAP_MARGIN), warm=True,
+                                 max_iter=s.stage2_max_iter, options=STAGE2_IPOPT)
+        r2, res2, lam = _within_cap(model, tr, F, rho_s, r_raw, scenario, s.guard_margin, cap, points(nlp), along)
+        passes.append({"segments_above": int(bad.size), "points": nlp.n_segment_points, "build_s": nlp.build_s,
+                       "ipopt": verdict(st), "iterations": st["iterations"], "solve_s": st["solve_s"],
+                       "success": st["success"], "N": None if res2 is None else res2[0]})
+        if not st["success"]:  # a walk IPOPT did not end is not stage 2's optimum: its start stands
+            return nlp, None, None, None, st
+    return nlp, r2, res2, lam, st
+
+
+def solve_stage2(scenario, model, tr, F, nlp, candidates, best, force, best_start, peak1, status, stats,
+                 rebuild=None):
     """Stage 2 of :func:`~prpr_nlp.methods.global_method.run_global`: the cheapest path at stage 1's
     force (``best`` ``(label, rho1, sign)``, its optimum, of force ``force``), from
-    :func:`_stage2_start`, within the cap and the path's allowance. Returns ``(rho1, sign, status,
-    message)``, the message's words on stage 2 to append; ``stats["stage2"]`` says what it did."""
+    :func:`_stage2_start`, within the cap and the path's allowance, refined (:func:`_refined`) where
+    it raises the path and ``rebuild`` (the NLP with more points) is given. Returns ``(rho1, sign,
+    status, message)``, the message's words on stage 2 to append; ``stats["stage2"]`` says what it did."""
     s = GlobalSettings.of(scenario)
     margin = s.guard_margin
     label, rho1, sg = best
@@ -148,9 +188,9 @@ def solve_stage2(scenario, model, tr, F, nlp, candidates, best, force, best_star
     # stage 2 is lost (seed: 21-31 held, 202 J instead of 113 J).
     cap = max(min(force * (1 + s.force_slack), max(force, best_start)), force * (1 + CAP_ROOM))
     along = None
-    if nlp.n_segment_points:
-        # the points bound the path: its maximum may rise as the poses' may, by the cap's room
-        # over stage 1, and segment_tol
+    if nlp.n_segment_points or s.segment_refine:
+        # the points (or, with segment_refine, stage 2's own refinement) bound the path: its maximum
+        # may rise as the poses' may, by the cap's room over stage 1, and segment_tol
         along = peak1 * (cap / force if force > 0 else 1.0) * (1 + s.segment_tol)
     elif peak1 is not None:
         along = peak1 * (1 + PATH_RISE)
@@ -162,7 +202,18 @@ def solve_stage2(scenario, model, tr, F, nlp, candidates, best, force, best_star
     r2, _, st2 = nlp.solve(rho_s, sg_s, stage=1, t_cap=cap * (1 - CAP_MARGIN), warm=True,
                            max_iter=s.stage2_max_iter, options=STAGE2_IPOPT)
     t0 = time.perf_counter()
+    r_raw = r2
     r2, res2, lam = _within_cap(model, tr, F, rho_s, r2, scenario, margin, cap, points(nlp), along)
+    CHECK_TIME[0] += time.perf_counter() - t0
+    passes, last = {}, st2
+    # points at stage 2's peaks are held to t <= cap, as the poses: only where stage 1's own path is
+    # within the cap, else they would exclude stage 2's start (101 poses, 31 held: stage 1's path
+    # 10 % above its poses, two passes of 411 iterations, neither solved)
+    if rebuild is not None and s.segment_refine and res2 is None and st2["success"] and peak1 <= cap:
+        nlp, r2, res2, lam, st_r = _refined(scenario, model, tr, F, nlp, rebuild, (label2, rho_s, sg_s),
+                                            (r_raw, (r2, res2, lam)), cap, along, passes)
+        last = st_r or st2
+    t0 = time.perf_counter()
     e2 = None if res2 is None else energy(pose_table(model, tr, F, r2))
     # kept only if it improves stage 2's own objective over its start
     keep = res2 is not None and _stage2_objective(model, tr, F, r2, s.second_stage) < obj_s
@@ -173,15 +224,19 @@ def solve_stage2(scenario, model, tr, F, nlp, candidates, best, force, best_star
                        "largest_multiplier": st2["largest_multiplier"],
                        "N": None if res2 is None else res2[0], "energy_J": e2, "kept": keep,
                        "step_toward_stage2": lam, "start": label2,
-                       "start_energy_J": energy(pose_table(model, tr, F, rho_s))}
+                       "start_energy_J": energy(pose_table(model, tr, F, rho_s)), **passes}
     if keep:  # stage 2 kept the start's sign of det(J2): its NLP holds s det(J2) >= margin with it
         rho1, sg = r2, res2[1]
     elif rho_s is not rho1:  # the cheaper start is itself a verified solution within the cap
         rho1, sg = rho_s, sg_s
-    if status == "ok" and not st2["success"]:  # the energy is not at a stage-2 optimum: say so
-        status = (f"budget reached (stage 2, {st2['return_status']}): best feasible solution kept"
-                  if st2["return_status"] in BUDGET_STATUSES else
-                  f"stage 2 failed ({st2['return_status']}): best feasible solution kept")
+    if status == "ok" and not last["success"]:  # the energy is not at a stage-2 optimum: say so
+        v = verdict(last) if last is not st2 else st2["return_status"]
+        where = "" if last is st2 else "refinement, "
+        status = (f"budget reached (stage 2, {where}{v}): best feasible solution kept" if v in BUDGET_STATUSES
+                  else f"stage 2 failed ({where}{v}): best feasible solution kept")
+    refined = passes.get("refine")
     message = (f"; stage 2 ({s.second_stage}, IPOPT {st2['return_status']} after {st2['iterations']} "
-               f"iterations{'' if label2 == label else f', from {label2}'}) {'kept' if keep else NOT_KEPT}")
+               f"iterations{'' if label2 == label else f', from {label2}'}"
+               + (f"; refined {len(refined)} times, last IPOPT {refined[-1]['ipopt']}" if refined else "")
+               + f") {'kept' if keep else NOT_KEPT}")
     return rho1, sg, status, message

@@ -31,6 +31,7 @@ cases:
 
 solver:
   certify_bound: false          # a status under test, not the bound
+  segment_refine: 0             # nor the refinement at the segments' peaks
   ipopt_max_iter: 1
   stage2_max_iter: 1
   global_refine: 1

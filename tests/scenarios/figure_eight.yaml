@@ -28,3 +28,6 @@ wrench:
 cases:
   - method: global
     fixed: all-combinations
+
+solver:
+  segment_refine: 0             # the poses only: stage 2's start under test, not the refinement
