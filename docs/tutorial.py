@@ -437,7 +437,7 @@ assert const["status"] != "Solve_Succeeded" or s_const["max_N"] > 1.5 * t_opt   
 # %%
 solver_opts = {"second_stage": "none"}
 if "segment_points" in sc.solver:      # bound the forces at the poses only, as the NLP above does
-    solver_opts["segment_points"] = 0
+    solver_opts.update(segment_points=0, segment_refine=0)
 sc_g = scenario(101, solver=solver_opts)
 t0 = time.perf_counter()
 res_g = prpr_nlp.solve(sc_g, method="global", fixed=[])
@@ -541,8 +541,10 @@ print(f"201 poses: {at201:.1f} N at the poses, {btw201:.1f} N between them ({sol
 # Twice the poses did not help: the between-pose force of the 201-pose optimum is *larger*. The stage-1
 # optimum is not unique away from the worst poses (section 4), and nothing in the problem looks between the
 # poses, so what happens there is an accident of where IPOPT stopped. More poses shorten the steps (the
-# package's 801-pose `global` run in `benchmarks/results/reference.md`, after its stage 2: 240.5 N at the poses,
-# 264.1 N between them), but they bound nothing between the poses either. (The 401- and 801-pose problems are not
+# package's 801-pose `global` run of the poses-only problem, `segment_refine: 0`, in
+# `benchmarks/results/reference.md`, after its stage 2: 240.5 N at the poses, 264.1 N between them), but they
+# bound nothing between the poses either. (The package's default adds points where a segment exceeds `t`:
+# `docs/formulation.md`, "Forces between poses".) (The 401- and 801-pose problems are not
 # solved here: the initialiser alone takes several seconds each on two shared cores, more than this notebook's
 # budget allows.)
 #
