@@ -36,8 +36,13 @@ def test_the_examples_are_the_three_concepts():
 def test_every_config_runs(config, tmp_path):
     """At 41 poses (the quick start at its own 101), every case of the file, into a folder, read back."""
     poses = {} if config.name == "quickstart.yaml" else {"trajectory": {"poses": 41}}
-    # without the certified bound (seconds to a minute a combination): tests/test_certificate.py runs it
-    sc = prpr_nlp.load_scenario(config, **poses, solver={"certify_bound": False})
+    # without the certified bound (seconds to a minute a combination): tests/test_certificate.py runs it;
+    # the seed's files at 41 poses without the refinement too (the quick start, spiral_path and the examples
+    # run it as their files say; tests/test_global.py tests it)
+    solver = {"certify_bound": False}
+    if config.name in ("spiral.yaml", "spiral_opposite.yaml"):
+        solver["segment_refine"] = 0
+    sc = prpr_nlp.load_scenario(config, **poses, solver=solver)
     run = prpr_nlp.run(sc, out=tmp_path / "out", jobs=2)
     assert len(run) == len(sc.cases)
     # 41 poses 9 degrees apart are a coarser problem than the file's: an iteration budget may run out, or a
