@@ -690,7 +690,8 @@ def test_the_candidate_check_applies_the_nlps_leg_swing_limit():
     assert check(model, tr, F, r.rho1, narrow, margin) is None
 
 
-@pytest.mark.parametrize("turn_deg,legs", [(120.0, [210.0, 330.0, 90.0]), (37.0, [127.0, 247.0, 367.0])])
+@pytest.mark.parametrize("turn_deg,legs", [(120.0, [210.0, 330.0, 90.0]),
+                                           pytest.param(37.0, [127.0, 247.0, 367.0], marks=pytest.mark.slow)])
 def test_a_turned_figure_eight_gives_the_same_numbers(tmp_path, turn_deg, legs):
     """tests/scenarios/figure_eight.yaml through the 101 waypoints of figure_eight_101.csv, turned
     about the base's centre with its legs (waypoints and ``leg_angles_deg``; the tangential wrench
@@ -722,6 +723,7 @@ def test_a_turned_figure_eight_gives_the_same_numbers(tmp_path, turn_deg, legs):
         assert x.stats["relaxation_point_N"] == pytest.approx(y.stats["relaxation_point_N"], rel=1e-9), x.case
 
 
+@pytest.mark.slow  # 801 poses (25 s): CI's 15 minutes
 def test_a_stage1_solve_that_ends_above_its_start_is_retried_with_the_adaptive_update():
     """configs/spiral_opposite.yaml, 31 held, in the canonical frame: the monotone solve from the DP
     path (275.98 N) ends at 288.10 N; the adaptive update from the same start reaches 268.67 N, and
