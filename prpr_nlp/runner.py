@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
+from contextlib import contextmanager
 import multiprocessing
 import os
 import signal
@@ -76,9 +77,35 @@ def worker_died(scenario, case, tr, F) -> CaseResult:
     return build_case_result(case, model, tr, F, sol, scenario, 0.0)
 
 
+#: The signals a run stops on: held back while the pool starts its workers (:func:`_spawning`).
+STOP_SIGNALS = {signal.SIGINT, signal.SIGTERM}
+
+
+@contextmanager
+def _spawning():
+    """The section where the pool starts its workers: a signal there stops the run at its end.
+
+    ``spawn`` launches a worker, then writes it the data it starts from; a signal whose handler
+    raised in between left the worker reading a closed pipe, and its traceback (``EOFError: Ran
+    out of input``) followed the run's 130 (SIGTERM 0.6 s after the start, ``--jobs 2``,
+    tests/test_fuzz.py). So the handler only records it here (:func:`interrupt.shielded`), and
+    the two signals are blocked in this thread, which a worker inherits: a Ctrl-C reaches the
+    whole process group, and a worker still starting would die of it with a traceback of its
+    own; :func:`_worker_init` unblocks them once SIGINT is ignored. (CPython starts its
+    resource tracker the same way.)"""
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
+    try:
+        with interrupt.shielded():
+            yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+    interrupt.check()
+
+
 def _worker_init(threads: int, parent: int | None = None) -> None:
     # The parent owns Ctrl-C and SIGTERM: it records what finished and stops the workers.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, STOP_SIGNALS)  # blocked while the parent spawned it
     threads_mod.grant(threads)
     threading.Thread(target=_watch_parent, args=(parent or os.getppid(),), daemon=True,
                      name="prpr_nlp-parent-watchdog").start()
@@ -125,7 +152,8 @@ def run_cases(scenario, cases, tr, F, jobs: int, on_result) -> None:
     pool = ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn"),
                                initializer=_worker_init, initargs=(share, os.getpid()))
     try:
-        pending = {pool.submit(_run_one, scenario, cases[j]): j for j in submission_order(cases)}
+        with _spawning():  # submit starts the workers (spawn: one a submit while there are fewer than jobs)
+            pending = {pool.submit(_run_one, scenario, cases[j]): j for j in submission_order(cases)}
         while pending:
             done, _ = wait(pending, return_when=FIRST_COMPLETED)
             for fut in sorted(done, key=pending.get):
