@@ -36,10 +36,11 @@ def test_the_examples_are_the_three_concepts():
 def test_every_config_runs(config, tmp_path):
     """At 41 poses (the quick start at its own 101), every case of the file, into a folder, read back."""
     poses = {} if config.name == "quickstart.yaml" else {"trajectory": {"poses": 41}}
-    # without the certified bound (seconds to a minute a combination): tests/test_certificate.py runs it;
-    # the seed's files at 41 poses without the refinement too (the quick start, spiral_path and the examples
-    # run it as their files say; tests/test_global.py tests it)
-    solver = {"certify_bound": False}
+    # without the lower bound (the grid search and the certificate, a quarter of these runs' time):
+    # tests/test_certificate.py and tests/test_global.py run them; the seed's files at 41 poses without the
+    # refinement too (the quick start, spiral_path and the examples run it as their files say;
+    # tests/test_global.py tests it)
+    solver = {"lower_bound": False}
     if config.name in ("spiral.yaml", "spiral_opposite.yaml"):
         solver["segment_refine"] = 0
     sc = prpr_nlp.load_scenario(config, **poses, solver=solver)
