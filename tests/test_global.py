@@ -162,6 +162,36 @@ def test_segment_points_zero_is_the_poses_only_problem():
     assert "segments J2^T tau2 = F (Eq. 2)" in dict(two.constraint_groups)
 
 
+def test_stage_1_has_no_cap_and_stage_2_its_own():
+    """Stage 1's problem has no cap on ``t``: the cap's row is unbounded there, not ``t <= 1e9``, whose slack
+    of 1e9 stayed in IPOPT's linear systems (a restoration phase of configs/spiral_opposite.yaml then made
+    MUMPS's factors 25 times larger and single iterations take minutes). Stage 2 bounds it by its cap."""
+    sc = S.from_dict(_short(41) | {"cases": [{"method": "global"}]})
+    tr = sc.build_trajectory()
+    F = sc.build_wrench(tr)
+    model = Model(sc.manipulator.geometry)
+    nlp = WholeTrajectoryNLP(model, ("21",), tr, F, (0.01, 0.29), 0.15, 0.002, "lifted", "energy")
+    assert nlp.constraint_groups[-1] == ("stage 2: t <= t_cap", 1)
+    calls, real = [], nlp.solver(True)  # the warm solver of both solves below: what IPOPT is given
+
+    def spy(**kw):
+        calls.append(kw)
+        return real(**kw)
+    spy.stats = real.stats
+    nlp._solvers[(True, None, True, ())] = spy
+    rho1 = np.column_stack([np.linspace(0.10, 0.16, tr.n_poses), np.full(tr.n_poses, 0.14), np.full(tr.n_poses, 0.2)])
+    sign = float(np.sign(model.evaluate(tr.P, tr.phi, rho1, F)["det_J2"][0]))
+    r, t, st = nlp.solve(rho1, sign, warm=True)
+    assert st["success"]
+    nlp.solve(r, sign, stage=1, t_cap=1.01 * t, warm=True)
+    first, second = calls
+    assert first["ubg"][-1] == np.inf and np.isfinite(first["ubg"][:-1]).sum() == np.isfinite(nlp.ubg[:-1]).sum()
+    assert np.all(np.isfinite(np.asarray(first["p"], float)))
+    assert second["ubg"][-1] == 0 and second["p"][2] == pytest.approx(1.01 * t) and nlp.ubg[-1] == 0
+    with pytest.raises(ValueError, match="cap"):
+        nlp.solve(r, sign, stage=1, warm=True)
+
+
 def test_segment_grid_keeps_each_point_once():
     """A refinement's points that are there already (an even point, a segment refined again) are
     not added twice: the same rows twice would be degenerate constraints."""
@@ -300,7 +330,7 @@ def test_refinement_alone_keeps_the_pass_of_lowest_force_along_the_path():
     monotone). The quickstart (101 poses of the whole spiral): the poses' optimum has 3,389 N
     between two poses (docs/whole_trajectory_evidence.md, section 14)."""
     from prpr_nlp import configs_dir, load_scenario, solve
-    sc = load_scenario(configs_dir() / "quickstart.yaml", solver={"segment_refine": 6})
+    sc = load_scenario(configs_dir() / "quickstart.yaml", solver={"segment_refine": 6, "lower_bound": False})
     r = solve(sc, "global", [])
     st, slack, tol = r.stats, sc.solver["force_slack"], sc.solver["segment_tol"]
     passes, kept = st["segment_refine"], st["segment_refine_kept"]
@@ -339,6 +369,7 @@ def test_stage2_refines_where_it_raises_the_path():
     assert r.max_force_between_steps_N <= st["stage1_between_N"] * (1 + slack) * (1 + tol) * (1 + 1e-9)
 
 
+@pytest.mark.slow  # 201 poses: the unit tests' are 41 to 101
 def test_a_refinement_pass_that_crosses_a_singularity_pins_that_segment_too():
     """201 poses of the seed, 21 held: the poses' optimum has 1,912 N between two poses; the first
     pass's solution changes the sign of det(J2) on the next segment. It is not kept, and the next

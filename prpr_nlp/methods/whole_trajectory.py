@@ -272,6 +272,7 @@ class WholeTrajectoryNLP:
         else:
             stage2 = 0
         g, self.lbg, self.ubg = c.stacked()
+        self._cap_row = int(g.shape[0]) - 1  # "stage 2: t <= t_cap", the last row
         w = ca.vertcat(*blocks)
         self.lbw, self.ubw = np.concatenate(lbw), np.concatenate(ubw)
         # One NLP, two objectives switched by a parameter, so that it is built once.
@@ -347,15 +348,18 @@ class WholeTrajectoryNLP:
             rho1[:, self.held] = w[nf * N: nf * N + nh][None, :]
         return rho1
 
-    def solve(self, rho1_start, sign: float, stage: int = 0, t_cap: float = 1e9, warm: bool = False,
+    def solve(self, rho1_start, sign: float, stage: int = 0, t_cap: float | None = None, warm: bool = False,
               max_iter: int | None = None, monotone: bool = True, options: tuple = ()):
         """Solve from a start; returns ``(rho1 (N, 3), t, stats)``. ``stats['success']``
         is IPOPT's verdict; the last iterate is returned even when IPOPT failed, so that
         the caller can check it and keep the best feasible one. ``monotone`` selects IPOPT's
         monotone barrier update (:data:`IPOPT_MONOTONE`, the default), else its adaptive one;
-        ``options``, more IPOPT options as ``(name, value)`` pairs (stage 2's :data:`STAGE2_IPOPT`)."""
+        ``options``, more IPOPT options as ``(name, value)`` pairs (stage 2's :data:`STAGE2_IPOPT`);
+        ``t_cap``, stage 2's cap on ``t`` (None, stage 1's problem: no cap)."""
         solver = self.solver(warm, max_iter, monotone, options)
         nf, nh, N = self._n
+        if stage == 1 and t_cap is None:
+            raise ValueError("stage 2 needs its cap t_cap")
         t0 = time.perf_counter()
         x0 = self.start_vector(rho1_start)
         if stage == 1 and t_cap > x0[nf * N + nh]:
@@ -363,8 +367,17 @@ class WholeTrajectoryNLP:
             # -t <= tau <= t at the poses where stage 1's maximum is attained
             x0[nf * N + nh] = 0.5 * (x0[nf * N + nh] + t_cap)
         self._monitor.reset(active=stage == 1)  # stage 2 only: see prpr_nlp.methods.ipopt_monitor
-        sol = solver(x0=x0, p=[sign, stage, t_cap], lbx=self.lbw, ubx=self.ubw,
-                     lbg=self.lbg, ubg=self.ubg)
+        ubg = self.ubg
+        if t_cap is None:
+            # no cap: its row unbounded, not t <= 1e9 as before. That bound's slack, 1e9, stayed in the
+            # KKT system, and in a restoration phase MUMPS's factors then grew 25-fold (1.1 to 27.6 million
+            # doubles, three reallocations a factorisation): configs/spiral_opposite.yaml, nothing held,
+            # a refinement pass of 183 iterations in 411 s, four of them 20 to 157 s each; unbounded, the
+            # same pass from the same start, 192 iterations in 18 s (docs/whole_trajectory_evidence.md, section 18)
+            ubg = ubg.copy()
+            ubg[self._cap_row] = np.inf
+        sol = solver(x0=x0, p=[sign, stage, 0.0 if t_cap is None else t_cap], lbx=self.lbw, ubx=self.ubw,
+                     lbg=self.lbg, ubg=ubg)
         wall = time.perf_counter() - t0
         interrupt.check()  # an interrupt inside IPOPT comes back as a verdict: see prpr_nlp.interrupt
         st = solver.stats()
