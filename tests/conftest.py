@@ -85,3 +85,22 @@ def recheck_case(entry: dict, out, scenario: dict, consistent: bool = False):
     if consistent:
         assert len(set(np.sign(s["det_J2"]))) == 1
     return s
+
+
+# The command line (``python -c SIGNAL_WHILE_SPAWNING SIGTERM run ...``), with a signal to itself right after
+# the first worker process is launched and before it is written its start: the window where a SIGTERM or a
+# Ctrl-C used to land with a worker's traceback (run --jobs) or be lost (sweep's local cluster)
+SIGNAL_WHILE_SPAWNING = """
+import os, signal, sys
+from multiprocessing import util
+from prpr_nlp.cli import main
+launch, sent = util.spawnv_passfds, []
+def spawnv_passfds(path, args, passfds):
+    pid = launch(path, args, passfds)
+    if "--multiprocessing-fork" in args and not sent:
+        sent.append(pid)
+        os.kill(os.getpid(), getattr(signal, sys.argv[1]))
+    return pid
+util.spawnv_passfds = spawnv_passfds
+sys.exit(main(sys.argv[2:], process=True))
+"""

@@ -15,7 +15,7 @@ import time
 import numpy as np
 import pytest
 
-from conftest import ROOT, run_cli, spiral_dict, write_yaml
+from conftest import ROOT, SIGNAL_WHILE_SPAWNING, run_cli, spiral_dict, write_yaml
 import prpr_nlp
 from prpr_nlp import api, cli
 from prpr_nlp.evaluation.metrics import energy, max_force
@@ -808,24 +808,6 @@ def test_plot_into_a_folder_in_use_is_refused(tmp_path):
     assert not (out / ".lock").exists()
 
 
-# the command line, with a signal to itself right after the pool launched a worker and before it wrote
-# the worker its start: the window where a SIGTERM or a Ctrl-C used to land with a worker's traceback
-_SIGNAL_WHILE_SPAWNING = """
-import os, signal, sys
-from multiprocessing import util
-from prpr_nlp.cli import main
-launch, sent = util.spawnv_passfds, []
-def spawnv_passfds(path, args, passfds):
-    pid = launch(path, args, passfds)
-    if "--multiprocessing-fork" in args and not sent:
-        sent.append(pid)
-        os.kill(os.getpid(), getattr(signal, sys.argv[1]))
-    return pid
-util.spawnv_passfds = spawnv_passfds
-sys.exit(main(sys.argv[2:], process=True))
-"""
-
-
 @pytest.mark.parametrize("sig", ["SIGTERM", "SIGINT"])
 def test_a_signal_while_a_worker_is_spawned_is_a_clean_interruption(tmp_path, sig):
     """A signal while ``--jobs 2`` starts its workers stops the run with 130, the one-line report and
@@ -834,7 +816,7 @@ def test_a_signal_while_a_worker_is_spawned_is_a_clean_interruption(tmp_path, si
     cases = EVALUATE + [{"method": "evaluate", "id": "low", "initial_rho1_m": [0.2, 0.2, 0.2]}]
     scenario = write_yaml(tmp_path / "s.yaml", spiral_dict(41, cases=cases))
     out = tmp_path / "out"
-    p = subprocess.run([sys.executable, "-c", _SIGNAL_WHILE_SPAWNING, sig, "run", str(scenario), "--out", str(out),
+    p = subprocess.run([sys.executable, "-c", SIGNAL_WHILE_SPAWNING, sig, "run", str(scenario), "--out", str(out),
                         "--jobs", "2"], capture_output=True, text=True, cwd=ROOT, timeout=120,
                        env=dict(os.environ, MPLBACKEND="Agg"))
     assert p.returncode == 130, p.stderr

@@ -17,7 +17,7 @@ import time
 import numpy as np
 import pytest
 
-from conftest import ROOT, write_yaml
+from conftest import ROOT, SIGNAL_WHILE_SPAWNING, write_yaml
 
 pytest.importorskip("distributed")
 
@@ -366,3 +366,38 @@ def test_a_failing_task_is_recorded_and_the_sweep_goes_on(tmp_path):
     on_disk = prpr_nlp.load_results(tmp_path / "out" / "points" / point.id)
     assert [c.status for c in on_disk] == [c.status for c in cases]
     assert "failed: " in (tmp_path / "out" / "sweep.csv").read_text()
+
+
+@pytest.mark.parametrize("sig", ["SIGTERM"])  # a Ctrl-C there is ignored: see sweep.engine._workers_ignore_ctrl_c
+def test_a_signal_while_the_local_cluster_starts_stops_the_sweep(tmp_path, sig):
+    """A SIGTERM while the local cluster launches its worker stops the sweep with 130 and one line, and the
+    cluster is closed (was: a cluster half started, whose closing at exit failed with a traceback)."""
+    f = write_yaml(tmp_path / "s.yaml", sweep_dict(methods=["ppmp"]))
+    out = tmp_path / "out"
+    p = subprocess.Popen([sys.executable, "-c", SIGNAL_WHILE_SPAWNING, sig, "sweep", str(f), "--out", str(out),
+                          "--workers", "1"], env=env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         start_new_session=True)
+    try:
+        _, err = p.communicate(timeout=120)
+    finally:
+        stop([p])
+    assert p.returncode == 130, err
+    assert err.strip().splitlines() == [f"interrupted: 0 of 3 points written to {out}/points; rerun with --resume "
+                                        "to finish"], err
+    deadline = time.time() + 20
+    while _in_session(p.pid):  # the cluster's worker and nanny processes, by the session the sweep led
+        assert time.time() < deadline, f"left running: {_in_session(p.pid)}"
+        time.sleep(0.2)
+
+
+def _in_session(sid: int) -> list[int]:
+    found = []
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                fields = (d / "stat").read_text().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            if int(fields[3]) == sid and fields[0] != "Z":
+                found.append(int(d.name))
+    return found

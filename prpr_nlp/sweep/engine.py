@@ -64,15 +64,23 @@ def distributed_module():
 def _workers_ignore_ctrl_c():
     """Processes started inside inherit SIGINT ignored. Ctrl-C in a terminal reaches the whole process
     group: the sweep handles it (cancels, keeps what finished, closes the cluster); the local workers
-    should not each die with a traceback of their own."""
+    should not each die with a traceback of their own. A SIGTERM here is only recorded, and stops the sweep
+    at the section's end, once the cluster can be closed: one that cut the cluster's start short left it half
+    started, and Dask's own closing at exit failed with a traceback (``AssertionError: Status.init``).
+
+    A Ctrl-C here is lost (the sweep goes on): blocked instead of ignored, it reached the workers anyway,
+    which Dask starts from a thread of its own, and each printed a traceback; ignored, nothing can tell it
+    came."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
     previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
-        yield
+        with interrupt.shielded():
+            yield
     finally:
         signal.signal(signal.SIGINT, previous)
+    interrupt.check()
 
 
 @contextmanager
