@@ -57,6 +57,15 @@ def shielded():
         _shield -= 1
 
 
+@contextmanager
+def deferred():
+    """A :func:`shielded` section that raises the signal it recorded at its end (starting
+    worker processes: a cut there leaves a worker, or a cluster, that cannot be stopped cleanly)."""
+    with shielded():
+        yield
+    check()
+
+
 def settle() -> None:
     """The command's outcome is decided (everything is written and only its last message is left):
     from here to the end of the outer :func:`handling_signals`, a signal only sets the flag.

@@ -88,18 +88,17 @@ def _spawning():
     ``spawn`` launches a worker, then writes it the data it starts from; a signal whose handler
     raised in between left the worker reading a closed pipe, and its traceback (``EOFError: Ran
     out of input``) followed the run's 130 (SIGTERM 0.6 s after the start, ``--jobs 2``,
-    tests/test_fuzz.py). So the handler only records it here (:func:`interrupt.shielded`), and
+    tests/test_fuzz.py). So the handler only records it here (:func:`interrupt.deferred`), and
     the two signals are blocked in this thread, which a worker inherits: a Ctrl-C reaches the
     whole process group, and a worker still starting would die of it with a traceback of its
     own; :func:`_worker_init` unblocks them once SIGINT is ignored. (CPython starts its
     resource tracker the same way.)"""
     old = signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
     try:
-        with interrupt.shielded():
+        with interrupt.deferred():
             yield
     finally:
         signal.pthread_sigmask(signal.SIG_SETMASK, old)
-    interrupt.check()
 
 
 def _worker_init(threads: int, parent: int | None = None) -> None:

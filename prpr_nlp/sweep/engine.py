@@ -76,11 +76,10 @@ def _workers_ignore_ctrl_c():
         return
     previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
-        with interrupt.shielded():
+        with interrupt.deferred():
             yield
     finally:
         signal.signal(signal.SIGINT, previous)
-    interrupt.check()
 
 
 @contextmanager
