@@ -88,8 +88,8 @@ def recheck_case(entry: dict, out, scenario: dict, consistent: bool = False):
 
 
 # The command line (``python -c SIGNAL_WHILE_SPAWNING SIGTERM run ...``), with a signal to itself right after
-# the first worker process is launched and before it is written its start: the window where a SIGTERM or a
-# Ctrl-C used to land with a worker's traceback (run --jobs) or be lost (sweep's local cluster)
+# the first worker process is launched and before it is written its start: the window where a signal used to
+# leave a worker's traceback (run --jobs) or a half-started cluster (sweep)
 SIGNAL_WHILE_SPAWNING = """
 import os, signal, sys
 from multiprocessing import util

@@ -293,17 +293,22 @@ def test_local_cluster_resume_and_plot(tmp_path):
     assert "![sweep_best](figures/sweep_best.png)" in (out / "sweep.md").read_text()
 
 
-def _children(pid: int) -> list[int]:
+def _processes(field: int, value: int, zombies: bool = True) -> list[int]:
+    """Processes whose ``/proc/<pid>/stat`` field after the name (1: the parent, 3: the session) is ``value``."""
     found = []
     for d in Path("/proc").iterdir():
         if d.name.isdigit():
             try:
-                stat = (d / "stat").read_text()
+                fields = (d / "stat").read_text().rsplit(")", 1)[1].split()
             except OSError:
                 continue
-            if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
+            if int(fields[field]) == value and (zombies or fields[0] != "Z"):
                 found.append(int(d.name))
     return found
+
+
+def _children(pid: int) -> list[int]:
+    return _processes(1, pid)
 
 
 def _alive(pid: int) -> bool:
@@ -368,13 +373,13 @@ def test_a_failing_task_is_recorded_and_the_sweep_goes_on(tmp_path):
     assert "failed: " in (tmp_path / "out" / "sweep.csv").read_text()
 
 
-@pytest.mark.parametrize("sig", ["SIGTERM"])  # a Ctrl-C there is ignored: see sweep.engine._workers_ignore_ctrl_c
-def test_a_signal_while_the_local_cluster_starts_stops_the_sweep(tmp_path, sig):
+def test_a_signal_while_the_local_cluster_starts_stops_the_sweep(tmp_path):
     """A SIGTERM while the local cluster launches its worker stops the sweep with 130 and one line, and the
-    cluster is closed (was: a cluster half started, whose closing at exit failed with a traceback)."""
+    cluster is closed (was: a cluster half started, whose closing at exit failed with a traceback). Not a
+    Ctrl-C: it is ignored there (sweep.engine._workers_ignore_ctrl_c)."""
     f = write_yaml(tmp_path / "s.yaml", sweep_dict(methods=["ppmp"]))
     out = tmp_path / "out"
-    p = subprocess.Popen([sys.executable, "-c", SIGNAL_WHILE_SPAWNING, sig, "sweep", str(f), "--out", str(out),
+    p = subprocess.Popen([sys.executable, "-c", SIGNAL_WHILE_SPAWNING, "SIGTERM", "sweep", str(f), "--out", str(out),
                           "--workers", "1"], env=env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                          start_new_session=True)
     try:
@@ -385,19 +390,6 @@ def test_a_signal_while_the_local_cluster_starts_stops_the_sweep(tmp_path, sig):
     assert err.strip().splitlines() == [f"interrupted: 0 of 3 points written to {out}/points; rerun with --resume "
                                         "to finish"], err
     deadline = time.time() + 20
-    while _in_session(p.pid):  # the cluster's worker and nanny processes, by the session the sweep led
-        assert time.time() < deadline, f"left running: {_in_session(p.pid)}"
+    while _processes(3, p.pid, zombies=False):  # the cluster's worker and nanny processes, by the sweep's session
+        assert time.time() < deadline, f"left running: {_processes(3, p.pid, zombies=False)}"
         time.sleep(0.2)
-
-
-def _in_session(sid: int) -> list[int]:
-    found = []
-    for d in Path("/proc").iterdir():
-        if d.name.isdigit():
-            try:
-                fields = (d / "stat").read_text().rsplit(")", 1)[1].split()
-            except OSError:
-                continue
-            if int(fields[3]) == sid and fields[0] != "Z":
-                found.append(int(d.name))
-    return found
