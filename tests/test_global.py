@@ -153,12 +153,13 @@ def test_segment_points_zero_is_the_poses_only_problem():
     assert not any(name.startswith("segments") for name, _ in zero.constraint_groups)
     M = two.n_segment_points
     assert M == 2 * 40 + 1
-    # lifted: the points' tau2 are variables, with J2^T tau2 = F there; -t <= tau_j <= t, six actuators
-    assert two.n_w == base.n_w + 3 * M and two.n_g == base.n_g + 3 * M + 12 * M
+    # lifted: the points' tau2 are variables, with J2^T tau2 = F there; -t <= tau_i2 <= t, three actuators
+    # (|tau_i1| <= |tau_i2|, Eq. 4: the base forces' rows would be redundant)
+    assert two.n_w == base.n_w + 3 * M and two.n_g == base.n_g + 3 * M + 6 * M
     cond = WholeTrajectoryNLP(model, (), tr, F, (0.01, 0.29), 0.15, 0.002, "condensed", "energy", None, 90.0, 2,
                               (np.array([3]), np.array([0.25])))
     cond0 = WholeTrajectoryNLP(model, (), tr, F, (0.01, 0.29), 0.15, 0.002, "condensed", "energy")
-    assert cond.n_w == cond0.n_w and cond.n_g == cond0.n_g + 12 * M  # condensed: tau2 = adj(J2^T) F / det
+    assert cond.n_w == cond0.n_w and cond.n_g == cond0.n_g + 6 * M  # condensed: tau2 = adj(J2^T) F / det
     assert "segments J2^T tau2 = F (Eq. 2)" in dict(two.constraint_groups)
 
 
@@ -224,8 +225,8 @@ def test_segment_points_are_where_the_checks_look(formulation):
     for name, n in nlp.constraint_groups:
         at[name] = g[offset:offset + n]
         offset += n
-    # "segments tau <= t" holds tau_j - t, six actuators a point
-    np.testing.assert_allclose(np.abs(at["segments tau <= t"] + t).reshape(-1, 6).max(axis=1), tau, rtol=1e-9)
+    # "segments tau2 <= t" holds tau_i2 - t, three actuators a point: the largest of the six forces
+    np.testing.assert_allclose(np.abs(at["segments tau2 <= t"] + t).reshape(-1, 3).max(axis=1), tau, rtol=1e-9)
     if formulation == "lifted":
         assert np.abs(at["segments J2^T tau2 = F (Eq. 2)"]).max() < 1e-9
 
@@ -309,10 +310,10 @@ def test_segments_and_refinement_bound_the_whole_path():
     (r,) = _global_cases(d, [("31",)])
     st = r.stats
     assert r.status == "ok" and st["segments"]["kept"] and len(st["segment_refine"]) >= 1
-    # the kept NLP's sizes: lifted, 3 tau2 variables, 3 equalities and 12 epigraph rows a point
+    # the kept NLP's sizes: lifted, 3 tau2 variables, 3 equalities and 6 epigraph rows a point
     M = st["segment_points"]
     assert st["segments"]["n_variables"] == st["n_variables"] + 3 * M
-    assert st["segments"]["n_constraints"] == st["n_constraints"] + 15 * M
+    assert st["segments"]["n_constraints"] == st["n_constraints"] + 9 * M
     starts = st["segments"]["starts"]
     assert any(x["start"].startswith("dp-segments") for x in starts)
     # never worse than the best start it was given, measured as its t is (poses and points)

@@ -133,6 +133,8 @@ def test_base_forces_are_distal_forces_projected_on_the_base_joints(cfg):
     proj = np.einsum("ki,ki->i", n2, m.n1)
     np.testing.assert_allclose(ev["a_diag"], proj, atol=1e-12)
     close(ev["tau1"], ev["tau2"] * proj, np.abs(ev["tau2"]).max())
+    # what method global's epigraph relies on: the largest of the six forces is a distal one
+    assert np.all(np.abs(ev["tau1"]) <= np.abs(ev["tau2"]) * (1 + 1e-12))
 
 
 @settings(max_examples=100, **SETTINGS)

@@ -73,10 +73,12 @@ ENERGY_EPS_J = 1e-2
 #: 3,000,000). The one solve seen to take 15 times the median (sweep_platform, 0.06 m platform,
 #: 21 held, from the DP path) entered the restoration phase at iteration 46 and stayed there,
 #: 500 iterations in 87 s at three times the usual cost each; no solve on the seed enters it.
-#: Capped at 150, that solve ends at iteration 207. Not lower: IPOPT proves an infeasible
+#: Capped at 150, that solve ended at iteration 207. Not lower: IPOPT proves an infeasible
 #: problem in its restoration phase (tests/scenarios/speed_too_low.yaml: 108 successive
-#: iterations, then Infeasible_Problem_Detected), and at 50 it said Restoration_Stalled instead.
-RESTORATION_ITER_CAP = 150
+#: iterations, then Infeasible_Problem_Detected; at 50 it said Restoration_Stalled instead).
+#: 200 since the epigraph bounds the distal forces only: that proof then took between 161 and
+#: 175 successive iterations (Restoration_Stalled at 160, Infeasible_Problem_Detected at 175).
+RESTORATION_ITER_CAP = 200
 
 #: MUMPS's workspace, in percent above its own estimate (ICNTL(14); IPOPT's default, 1000).
 #: 5000 was set first, to spare reallocations that were never measured. At 1,601 poses that
@@ -210,8 +212,8 @@ class WholeTrajectoryNLP:
             return out
 
         rho2, tau, det, d = statics(rho1, ca.DM(tr.P.T), ca.DM(tr.phi[None, :]), ca.DM(self.F.T), "T2", "statics ")
-        c.add("epigraph tau <= t", ca.vec(tau) - t, -np.inf, 0)
-        c.add("epigraph -tau <= t", ca.vec(-tau) - t, -np.inf, 0)
+        c.add("epigraph tau2 <= t", ca.vec(tau[3:, :]) - t, -np.inf, 0)
+        c.add("epigraph -tau2 <= t", ca.vec(-tau[3:, :]) - t, -np.inf, 0)
         c.add("distal strokes (Eq. 8)", rho2, lo, hi)
         reach = max_speed * tr.dt
         if coupled and nf:
@@ -240,8 +242,8 @@ class WholeTrajectoryNLP:
             # from the segment-aware DP path, steps of 1e5, 114 iterations in 91 s)
             _, tau_s, _, _ = statics(ca.mtimes(rho1, Wt), ca.DM(lerp(tr.P).T), ca.DM(lerp(tr.phi[:, None]).T),
                                      ca.DM(lerp(self.F).T), "T2s", "segments ")
-            c.add("segments tau <= t", ca.vec(tau_s) - t, -np.inf, 0)
-            c.add("segments -tau <= t", ca.vec(-tau_s) - t, -np.inf, 0)
+            c.add("segments tau2 <= t", ca.vec(tau_s[3:, :]) - t, -np.inf, 0)
+            c.add("segments -tau2 <= t", ca.vec(-tau_s[3:, :]) - t, -np.inf, 0)
             # no s det(J2) >= margin here: the DP's paths keep the margin at the poses only, and a
             # start that broke it at an interior point was infeasible (seen, 21 held: stage 1 ended
             # above its start, stage 2 Infeasible_Problem_Detected). |tau| <= t keeps det(J2) off zero.
