@@ -24,9 +24,10 @@ scenario = prpr_nlp.load_scenario(prpr_nlp.configs_dir() / "quickstart.yaml")
 results = {m: prpr_nlp.solve(scenario, method=m, fixed=["31"]) for m in ("ppmp", "global")}
 
 print(f"{'method':8s} {'status':8s} {'max force N':>12s} {'between poses N':>16s} {'energy J':>9s} crossings")
-for m, r in results.items():
-    print(f"{m:8s} {r.status:8s} {r.max_force_N:12.1f} {r.max_force_between_steps_N:16.4g} {r.energy_J:9.1f} "
-          f"{r.singularity_crossings}")
+for m, r in results.items():  # a failed case has no figures: "-"
+    num = lambda x, spec: "-" if x is None else format(x, spec)  # noqa: E731
+    print(f"{m:8s} {r.status:8s} {num(r.max_force_N, '12.1f')} {num(r.max_force_between_steps_N, '16.4g')} "
+          f"{num(r.energy_J, '9.1f')} {r.singularity_crossings}")
 
 fig, axes = plt.subplots(1, 2, figsize=(14, 5), sharey=True)
 for ax, (m, r) in zip(axes, results.items()):
