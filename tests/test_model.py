@@ -43,6 +43,20 @@ def test_base_forces_are_projections_of_distal_forces():
     np.testing.assert_allclose(ev["tau1"], proj * ev["tau2"], atol=1e-9)
 
 
+@pytest.mark.parametrize("outputs", [("J2T", "a_diag", "rho2"), ("a_diag", "A", "B", "J2T"), ("A", "B"), ("det_J2",)])
+def test_a_subset_of_the_outputs_is_the_same_numbers(outputs):
+    """The bounds' tables evaluate the columns alone: the same expressions, so the same bits."""
+    tr, F = _spiral(41)
+    m = Model(GEO, PRPR)
+    rho1 = np.random.default_rng(3).uniform(0.01, 0.29, (41, 3))
+    full, part = m.evaluate(tr.P, tr.phi, rho1, F), m.evaluate(tr.P, tr.phi, rho1, F, outputs)
+    assert list(part) == list(outputs)
+    for name in outputs:
+        assert part[name].shape == full[name].shape and np.array_equal(part[name], full[name])
+    with pytest.raises(ValueError, match=r"outputs: unknown \['tau3'\]"):
+        m.evaluate(tr.P, tr.phi, rho1, F, ("tau2", "tau3"))
+
+
 def test_inverse_kinematics_matches_forward_placement():
     tr, _ = _spiral(41)
     m = Model(GEO, PRPR)

@@ -57,7 +57,8 @@ class PoseTables:
         self.g = np.linspace(*stroke, CELLS + 1)
         K, n = self.poses.size, self.g.size
         rep = lambda X: np.repeat(np.asarray(X)[poses], n, axis=0)  # noqa: E731
-        ev = model.evaluate(rep(tr.P), rep(tr.phi), np.tile(self.g[:, None], (K, 3)), rep(F))
+        ev = model.evaluate(rep(tr.P), rep(tr.phi), np.tile(self.g[:, None], (K, 3)), rep(F),
+                            ("a_diag", "A", "B", "J2T"))  # the columns only: the forces are not tabled
         self.c = ev["J2T"].reshape(K, n, 3, 3).transpose(0, 1, 3, 2)  # [k, x, leg, row]
         d = (ev["B"] - ev["A"]).reshape(K, n, 2, 3).transpose(0, 1, 3, 2)  # [k, x, leg, xy]
         self.rho2 = np.linalg.norm(d, axis=-1)
@@ -69,7 +70,8 @@ class PoseTables:
         Nab = np.stack([nv[:, 0], nv[:, -1]], axis=-1)  # [k, leg, xy, 2]
         Cab = np.stack([self.c[:, 0], self.c[:, -1]], axis=-1)  # [k, leg, row, 2]
         self.M = Cab @ np.linalg.inv(Nab)  # [k, leg, 3, 2]
-        resid = np.abs(np.einsum("kirs,kxis->kxir", self.M, nv) - self.c).max()
+        resid = np.abs(self.M[:, None, :, :, 0] * nv[..., 0, None] + self.M[:, None, :, :, 1] * nv[..., 1, None]
+                       - self.c).max()  # M n at every length (an einsum here took 4 times longer)
         if not resid <= 1e-9 * max(1.0, np.abs(self.c).max()):
             raise ArithmeticError(f"a leg's column is not M n_i2 at a pose (residual {resid:.3g})")
         step = _wrap(np.diff(np.arctan2(nv[..., 1], nv[..., 0]), axis=1))  # [k, x-1, leg]
@@ -114,20 +116,37 @@ def _iadd(*xs):
 
 
 def _gather(tab, k, boxes) -> dict:
-    """What the bound of each box (B, 3, 2) of cell indices at pose ``k`` of ``tab`` reads from the
-    tables: the arcs' ends, the ends' points, the centre's columns, and the pose's M and F."""
+    """What the bound of each box (B, 3, 2) of cell indices at the poses ``k`` (B,) of ``tab`` reads
+    from the tables: the arcs' ends, the ends' points, the centre's columns, and the pose's M and F."""
     lo_i, hi_i = boxes[..., 0], boxes[..., 1]  # (B, 3): index of the lengths at the ends
-    legs, mid, n = np.arange(3), (lo_i + hi_i) // 2, len(boxes)
-    t_a, t_b = tab.theta[k, lo_i, legs], tab.theta[k, hi_i, legs]
+    legs, mid, kk = np.arange(3), (lo_i + hi_i) // 2, k[:, None]
+    t_a, t_b = tab.theta[kk, lo_i, legs], tab.theta[kk, hi_i, legs]
     t1, t2 = np.minimum(t_a, t_b), np.maximum(t_a, t_b)
     # a leg whose direction is not monotone in the box (B_i on its side's line): any direction
-    wild = tab.cum[k, hi_i, legs] - tab.cum[k, lo_i + 1, legs] > 0
-    return {"t1": t1, "t2": np.where(wild, t1 + 2 * np.pi, t2), "A1": tab.A[k, lo_i, legs],
-            "A2": tab.A[k, hi_i, legs], "B": np.broadcast_to(tab.B[k], (n, 3, 2)),
-            "dmax": np.maximum(tab.rho2[k, lo_i, legs], tab.rho2[k, hi_i, legs]),
+    wild = tab.cum[kk, hi_i, legs] - tab.cum[kk, lo_i + 1, legs] > 0
+    return {"t1": t1, "t2": np.where(wild, t1 + 2 * np.pi, t2), "A1": tab.A[kk, lo_i, legs],
+            "A2": tab.A[kk, hi_i, legs], "B": tab.B[k],
+            "dmax": np.maximum(tab.rho2[kk, lo_i, legs], tab.rho2[kk, hi_i, legs]),
             "C": np.stack([tab.c[k, mid[:, i], i] for i in range(3)], axis=-1),  # (B, row, leg)
-            "a": tab.a[k, mid, legs], "rho2": tab.rho2[k, mid, legs],
-            "M": np.broadcast_to(tab.M[k], (n, 3, 3, 2)), "F": np.broadcast_to(tab.F[k], (n, 3))}
+            "a": tab.a[kk, mid, legs], "rho2": tab.rho2[kk, mid, legs], "M": tab.M[k], "F": tab.F[k]}
+
+
+def _gather_all(items, boxes, who) -> tuple:
+    """:func:`_gather` of every box, box b at pose ``items[who[b]]`` (``(tables, k)``), in one call a
+    table (the poses tabled together share one), and the boxes' order grouped by pose, each pose's in
+    the order given: ``(parts, order)``, the parts of ``boxes[order]``."""
+    tab_of = [id(t) for t, _ in items]
+    group = dict(zip(dict.fromkeys(tab_of), itertools.count()))
+    group_of, k_of = np.array([group[t] for t in tab_of]), np.array([k for _, k in items])
+    src, parts = [], []
+    for key, gi in group.items():
+        on = np.flatnonzero(group_of[who] == gi)
+        if on.size:
+            src.append(on)
+            parts.append(_gather(items[tab_of.index(key)][0], k_of[who[on]], boxes[on]))
+    src = np.concatenate(src)
+    order = np.argsort(who[src], kind="stable")
+    return {name: np.concatenate([x[name] for x in parts])[order] for name in parts[0]}, src[order]
 
 
 def _evaluate(parts: dict, sign, margin, stroke):
@@ -137,7 +156,7 @@ def _evaluate(parts: dict, sign, margin, stroke):
     # distal strokes: the largest distance at an end, the least to the segment of A_i
     A1, B = parts["A1"], parts["B"]
     seg = parts["A2"] - A1
-    u = np.clip(np.einsum("bix,bix->bi", B - A1, seg) / np.maximum(np.einsum("bix,bix->bi", seg, seg), 1e-300), 0, 1)
+    u = np.clip(((B - A1) * seg).sum(axis=-1) / np.maximum((seg * seg).sum(axis=-1), 1e-300), 0, 1)
     dmin = np.linalg.norm(A1 + u[..., None] * seg - B, axis=-1)
     out = np.any((parts["dmax"] < stroke[0]) | (dmin > stroke[1]), axis=1)
     # the sign's margin: an enclosure of det = c1 . (c2 x c3), every leg's and row's range at once
@@ -158,7 +177,7 @@ def _evaluate(parts: dict, sign, margin, stroke):
         ok = np.all((rho2 >= stroke[0]) & (rho2 <= stroke[1]), axis=1) & (sign * np.linalg.det(C) >= margin)
         value = np.where(ok, cost, np.inf)
         # the bound: w = row j of C^-1, g_i = M_i^T w, max over the arcs of |g_i . n|, every j and i at once
-        g = np.einsum("birs,bjr->bjis", M, Ci)
+        g = sum(M[:, None, :, r, :] * Ci[:, :, r, None, None] for r in range(3))  # (b, j, i, s)
         den = _arc_abs_max(g, t1[:, None, :], t2[:, None, :]).sum(axis=2)  # (B, j)
         lb = (np.abs(tau2) / den).max(axis=1)
     lb = np.where(np.isfinite(lb), lb, 0.0)
@@ -192,9 +211,7 @@ def pose_minima(items, sign, margin, stroke, held_cells: dict, free, tol=TOL, ma
     done: dict[int, tuple] = {}
     held = [i for i in range(3) if i not in free]
     while boxes.size:
-        parts = [_gather(*items[q], boxes[who == q]) for q in range(P)]
-        parts = {name: np.concatenate([x[name] for x in parts]) for name in parts[0]}
-        order = np.argsort(who, kind="stable")  # the parts are grouped by pose: the boxes too
+        parts, order = _gather_all(items, boxes, who)  # grouped by pose: the boxes too
         boxes, who = boxes[order], who[order]
         lb, val = _evaluate(parts, sign, margin, stroke)
         seen += np.bincount(who, minlength=P)

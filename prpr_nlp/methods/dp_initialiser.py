@@ -55,7 +55,7 @@ def leg_columns(model: Model, tr, F, g: np.ndarray):
     and ``rho_i2`` (N, n_g, 3). Leg i depends on ``rho_i1`` alone."""
     N, n_g = tr.n_poses, g.size
     rep = lambda X: np.repeat(X, n_g, axis=0)
-    ev = model.evaluate(rep(tr.P), rep(tr.phi), np.tile(g[:, None], (N, 3)), rep(F))
+    ev = model.evaluate(rep(tr.P), rep(tr.phi), np.tile(g[:, None], (N, 3)), rep(F), ("J2T", "a_diag", "rho2"))
     return (ev["J2T"].reshape(N, n_g, 3, 3), ev["a_diag"].reshape(N, n_g, 3), ev["rho2"].reshape(N, n_g, 3))
 
 
@@ -108,7 +108,7 @@ def leg_directions(model: Model, tr, F, g: np.ndarray) -> np.ndarray:
     Leg i depends on ``rho_i1`` alone, so one model evaluation per (pose, grid value)."""
     N, n_g = tr.n_poses, g.size
     rep = lambda X: np.repeat(X, n_g, axis=0)
-    ev = model.evaluate(rep(tr.P), rep(tr.phi), np.tile(g[:, None], (N, 3)), rep(F))
+    ev = model.evaluate(rep(tr.P), rep(tr.phi), np.tile(g[:, None], (N, 3)), rep(F), ("A", "B"))
     d = ev["B"] - ev["A"]
     return (d / np.linalg.norm(d, axis=1, keepdims=True)).reshape(N, n_g, 2, 3)
 

@@ -82,20 +82,6 @@ class LegTables:
         lo, hi = stroke
         self.cols, self.sc, self.ok = cols, np.maximum(1.0, np.abs(a)), (rho2 >= lo) & (rho2 <= hi)
 
-    def with_values(self, model, tr, stroke, values) -> "LegTables":
-        """These tables with the lengths ``values`` added (only those not in ``u`` evaluated): the
-        same numbers as tables built on the union, for one model evaluation of the new lengths."""
-        new = np.setdiff1d(np.asarray(values, float), self.u)
-        if not new.size:
-            return self
-        more = LegTables(model, tr, self.F, new, stroke)
-        order = np.argsort(np.concatenate([self.u, new]), kind="stable")
-        out = object.__new__(LegTables)
-        out.u, out.F = np.concatenate([self.u, new])[order], self.F
-        for name in ("cols", "sc", "ok"):
-            setattr(out, name, np.concatenate([getattr(self, name), getattr(more, name)], axis=1)[:, order])
-        return out
-
     def index(self, values) -> list:
         """Indices into ``u`` of each leg's grid values (every one a value of ``u``)."""
         idx = [np.searchsorted(self.u, v) for v in values]
@@ -105,10 +91,17 @@ class LegTables:
     def costs(self, poses, idx):
         """The cost and det(J2) at the poses ``poses`` on the grid ``idx`` (:meth:`index`):
         (P, n_1, n_2, n_3) each."""
-        c = [self.cols[poses][..., i][:, idx[i]] for i in range(3)]
-        sc = [self.sc[poses][:, idx[i], i] for i in range(3)]
-        ok = [self.ok[poses][:, idx[i], i] for i in range(3)]
-        return axis_costs(c, sc, ok, self.F[poses])
+        return leg_costs([(self, idx[i]) for i in range(3)], poses)
+
+
+def leg_costs(legs, poses):
+    """:meth:`LegTables.costs` with leg i read from its own tables: ``legs[i] = (tables, idx)``, the
+    indices of its grid values in them (the same ``F``), so that a held length is tabled alone."""
+    at = [(t, np.asarray(poses)[:, None], np.asarray(ix)[None, :]) for t, ix in legs]
+    c = [t.cols[k, ix, :, i] for i, (t, k, ix) in enumerate(at)]  # only the rows read: no copy of a table
+    sc = [t.sc[k, ix, i] for i, (t, k, ix) in enumerate(at)]
+    ok = [t.ok[k, ix, i] for i, (t, k, ix) in enumerate(at)]
+    return axis_costs(c, sc, ok, legs[0][0].F[poses])
 
 
 #: Grid points evaluated at once (poses x grid): a few arrays of this many doubles.
@@ -138,14 +131,15 @@ def held_table(tab: LegTables, poses, fixed, margin: float, values, signs=(1.0, 
     return R
 
 
-def pose_minima(tab: LegTables, poses, margin: float, values, sign: float):
+def pose_minima(tab: LegTables, poses, margin: float, values, sign: float, legs=None):
     """Each pose's own minimum of the cost, leg i on the grid ``values[i]`` (a held leg: one
-    value), and where it is: ``(per_pose (P,), x (P, 3))``."""
-    idx = tab.index(values)
+    value), and where it is: ``(per_pose (P,), x (P, 3))``. ``legs``: each leg's tables and
+    indices of ``values[i]`` in them (:func:`leg_costs`), instead of ``tab`` for all three."""
+    legs = [(tab, ix) for ix in tab.index(values)] if legs is None else legs
     shape = [len(v) for v in values]
     per_pose, x = np.empty(len(poses)), np.zeros((len(poses), 3))
     for j in _chunks(len(poses), shape):
-        c, det = tab.costs(poses[j], idx)
+        c, det = leg_costs(legs, poses[j])
         cs = np.where(sign * det >= margin, c, np.inf).reshape(len(j), -1)
         k = np.argmin(cs, axis=1)
         per_pose[j] = cs[np.arange(len(j)), k]
@@ -237,12 +231,16 @@ def pose_values(model, tr, F, fixed, stroke, margin: float, coarse: float, h, si
     """Each pose's own minimum with the held lengths at ``h`` (leg order) and the free ones on the
     coarse grid: an upper estimate of ``m_k(h)`` at every pose, to find the poses a refined ``h``
     leaves above its value. ``tables``: the legs' tables on the coarse grid, when called for many
-    ``h`` (:func:`coarse_tables`); only ``h`` is then evaluated."""
+    ``h`` (:func:`coarse_tables`); only ``h`` is then evaluated, in tables of its own (merged into
+    the coarse ones, 10 ms a call went into copying them)."""
     gc = grid(stroke, coarse)
-    vals = held_at(fixed, h, gc)
-    tab = (tables if tables is not None else coarse_tables(model, tr, F, stroke, coarse)).with_values(
-        model, tr, stroke, h)
-    return pose_minima(tab, np.arange(tr.n_poses), margin, vals, sign)[0]
+    free = free_indices(fixed)
+    held = [i for i in range(3) if i not in free]
+    tab = tables if tables is not None else coarse_tables(model, tr, F, stroke, coarse)
+    at_h = LegTables(model, tr, F, np.asarray(h, float), stroke) if held else None  # h[j]: column j
+    on_grid = tab.index([gc])[0]
+    legs = [(tab, on_grid) if i in free else (at_h, np.array([held.index(i)])) for i in range(3)]
+    return pose_minima(tab, np.arange(tr.n_poses), margin, held_at(fixed, h, gc), sign, legs)[0]
 
 
 def coarse_tables(model, tr, F, stroke, coarse: float) -> LegTables:

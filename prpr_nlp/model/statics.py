@@ -111,9 +111,20 @@ class Model:
         ex = statics_expressions(geometry, self.redundant, P, phi, rho1, F)
         self.O = ex["O"]  # 2x3 base vertices, numbers
         self.n1 = ex["n1"]  # 2x3 base joint directions, numbers
-        outs = [ex[k] for k in self.OUTPUTS[:5]] + [ca.vec(ex["A"]), ca.vec(ex["B"]), ca.vec(ex["J2T"])]
-        self.pose = ca.Function("pose", [P, phi, rho1, F], outs, list(self.INPUTS), list(self.OUTPUTS))
-        self._maps: dict[int, ca.Function] = {}
+        self._outs = {k: ca.vec(ex[k]) if k in ("A", "B", "J2T") else ex[k] for k in self.OUTPUTS}
+        self._syms = [P, phi, rho1, F]
+        self._poses: dict[tuple, ca.Function] = {}
+        self._maps: dict[tuple, ca.Function] = {}
+        self.pose = self._pose_of(self.OUTPUTS)
+
+    def _pose_of(self, outputs: tuple) -> ca.Function:
+        """The pose function with the outputs ``outputs`` only: the same expressions, the algorithm
+        pruned to what they need (the bounds' tables need the columns, not the forces)."""
+        if outputs not in self._poses:
+            name = "pose" if outputs == self.OUTPUTS else "pose_" + "_".join(outputs)
+            self._poses[outputs] = ca.Function(name, self._syms, [self._outs[k] for k in outputs],
+                                               list(self.INPUTS), list(outputs))
+        return self._poses[outputs]
 
     @classmethod
     @functools.cache
@@ -126,23 +137,28 @@ class Model:
         """Symbolic expressions of one pose, for building optimisation problems."""
         return statics_expressions(self.geometry, self.redundant, P, phi, rho1, F)
 
-    def pose_map(self, n: int) -> ca.Function:
-        if n not in self._maps:
-            self._maps[n] = self.pose.map(n)
-        return self._maps[n]
+    def pose_map(self, n: int, outputs: tuple | None = None) -> ca.Function:
+        key = (n, outputs or self.OUTPUTS)
+        if key not in self._maps:
+            self._maps[key] = self._pose_of(key[1]).map(n)
+        return self._maps[key]
 
-    def evaluate(self, P, phi, rho1, F) -> dict[str, np.ndarray]:
+    def evaluate(self, P, phi, rho1, F, outputs=None) -> dict[str, np.ndarray]:
         """Evaluate the model over ``N`` poses given as row arrays.
 
         ``P`` (N, 2), ``phi`` (N,), ``rho1`` (N, 3), ``F`` (N, 3). Returns arrays with
-        one row per pose: ``rho2``, ``tau1``, ``tau2`` (N, 3), ``det_J2`` (N,),
-        ``A``, ``B`` (N, 2, 3) and ``J2T`` (N, 3, 3).
+        one row per pose: ``rho2``, ``tau1``, ``tau2`` (N, 3), ``a_diag`` (N, 3),
+        ``det_J2`` (N,), ``A``, ``B`` (N, 2, 3) and ``J2T`` (N, 3, 3); ``outputs`` (names of
+        :attr:`OUTPUTS`) only those, computed alone.
         """
+        outputs = self.OUTPUTS if outputs is None else tuple(outputs)
+        if not set(outputs) <= set(self.OUTPUTS):
+            raise ValueError(f"outputs: unknown {sorted(set(outputs) - set(self.OUTPUTS))}")
         P = np.ascontiguousarray(np.atleast_2d(np.asarray(P, float)))
         N = P.shape[0]
         ins = [P] + [np.ascontiguousarray(np.broadcast_to(np.asarray(x, float), shape))
                      for x, shape in ((phi, (N,)), (rho1, (N, 3)), (F, (N, 3)))]
-        f = self.pose_map(N)
+        f = self.pose_map(N, outputs)
         # The map's inputs and outputs are (m, N), dense: their nonzeros in column-major order are
         # an (N, m) array's in row-major order, so the function reads and writes numpy's memory
         # directly (a DM's conversion to numpy, through a list of floats, took 60 % of the time).
@@ -157,7 +173,7 @@ class Model:
             if buf.ret() != 0:
                 raise ArithmeticError(f"the model's evaluation failed (CasADi return code {buf.ret()})")
         out = {}
-        for name, a in zip(self.OUTPUTS, res):
+        for name, a in zip(outputs, res):
             if name in ("A", "B"):
                 a = a.reshape(N, 3, 2).transpose(0, 2, 1)
             elif name == "J2T":
