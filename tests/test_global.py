@@ -350,14 +350,16 @@ def test_stage2_refines_where_it_raises_the_path():
     """With ``segment_refine``, stage 2's energy optimum may move a peak to a segment without a
     point: stage 2 then adds points at its own peaks and solves again (``stats.stage2.refine``),
     instead of being turned down at once (seen: the seed, nothing held, stage 1 refined five times:
-    259.0 J kept, 103.2 J refined). 101 poses of the seed under the opposite force, 21 held: one
-    pass, kept, cheaper than its start, the path within stage 1's by the cap's room and
-    ``segment_tol``."""
+    259.0 J kept, 103.2 J refined). 101 poses of the seed under the opposite force, 21 and 31 held:
+    one pass, kept, cheaper than its start, the path within stage 1's by the cap's room and
+    ``segment_tol``. (Which combination's stage 2 raises the path moves with its walk: 21 held's
+    did until MUMPS ran unscaled, 2026-12-22; then, of the 101 and 81-pose seeds under either force
+    in seven combinations, five did.)"""
     from prpr_nlp import api
     d = spiral_dict(101, refine=True)
     d["wrench"]["force_sign"] = -1
     d["solver"].update(lower_bound=False)
-    r = api.solve(S.from_dict(d), "global", ["21"])
+    r = api.solve(S.from_dict(d), "global", ["21", "31"])
     st, slack, tol = r.stats, d["solver"]["force_slack"], d["solver"]["segment_tol"]
     s2 = st["stage2"]
     passes = s2["refine"]

@@ -88,9 +88,18 @@ RESTORATION_ITER_CAP = 200
 #: 8.5 s of system time, 58.0 s; with 1000, 0.03 s and 48.6 s, the same 451 iterations.
 MUMPS_MEM_PERCENT = 1000
 
+#: MUMPS's scaling of the KKT matrix (ICNTL(8); IPOPT's default, 77, lets MUMPS choose): none.
+#: The seed's first refinement pass with nothing held ran 77 iterations in 20 to 26 s: its first
+#: 39 in 2.7 s, then, once MUMPS asked for more memory (more delayed pivots), about 600 ms a
+#: factorisation. The same pass, the same iterates and optimum, in 3.6 s unscaled, 3.8 s without
+#: the permuting scaling (ICNTL(6) 0), 4.3 s with ICNTL(8) 8, 6.3 s at a pivot tolerance of 1e-8
+#: (and 464 s with the AMF ordering). The other solves of the seed's eight and of the figure-eight
+#: are as fast either way (docs/whole_trajectory_evidence.md, section 18).
+MUMPS_SCALING = 0
+
 IPOPT_DEFAULTS = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-8,
                   "ipopt.mu_strategy": "adaptive", "expand": True, "ipopt.max_resto_iter": RESTORATION_ITER_CAP,
-                  "ipopt.mumps_mem_percent": MUMPS_MEM_PERCENT}
+                  "ipopt.mumps_mem_percent": MUMPS_MEM_PERCENT, "ipopt.mumps_scaling": MUMPS_SCALING}
 #: Warm start: a small barrier parameter and bound push, so that IPOPT stays near the
 #: given point instead of first walking to the analytic centre and losing the basin.
 IPOPT_WARM = {"ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-5, "ipopt.warm_start_bound_push": 1e-6,
