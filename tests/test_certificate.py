@@ -47,6 +47,30 @@ def test_a_pose_bound_is_below_every_point_near_its_best_and_anywhere(seed41, j,
     assert lower >= upper * (1 - cert.TOL) - 1e-9
 
 
+@pytest.mark.parametrize("sign", [1.0, -1.0])
+def test_a_leg_whose_direction_flips_within_a_cell_gives_a_bound_still_below_every_point(sign):
+    """A 0.06 m platform: at pose 749 of the seed spiral B_2 is 61 micrometres from side 2's line, and
+    n_22 turns by nearly 180 degrees within one cell (the tables raised there: no certificate in five
+    combinations). Such a cell's box may point anywhere: the bound stays below the model's points."""
+    sc = S.from_dict(spiral_dict(manipulator=spiral_dict()["manipulator"] | {"platform_side_m": 0.06})
+                     | {"cases": [{"method": "global"}]})
+    tr = sc.build_trajectory()
+    F, model, j = np.asarray(sc.build_wrench(tr), float), Model(sc.manipulator.geometry), 749
+    tab = cert.PoseTables(model, tr, F, [j], STROKE)
+    flips = np.flatnonzero(np.diff(tab.cum_big[0, :, 1]))
+    assert flips.size == 1 and tab.rho2[0, flips[0], 1] < 1e-4  # the cell where A_2 passes B_2
+    lower, upper, best = cert.pose_minimum(tab, 0, sign, MARGIN, STROKE, {}, [0, 1, 2])
+    rng = np.random.default_rng(7)
+    near_flip = np.clip(rng.uniform(*STROKE, (3, 20_000)) * [[1], [0], [1]] + [[0], [tab.g[flips[0]]], [0]]
+                        + rng.uniform(-0.02, 0.02, (3, 20_000)) * [[0], [1], [0]], *STROKE)  # rho_22 up to 2 cm
+    pts = np.hstack([near_flip, rng.uniform(*STROKE, (3, 20_000)), best[:, None]])
+    c, det = model_costs(model, tr, F, j, pts)
+    ok = np.isfinite(c) & (sign * det >= MARGIN)
+    assert ok[:20_000].sum() > 500 and c[ok].min() >= lower * (1 - 1e-12)
+    # not within TOL of it here: at this pose and the next (no flip there) the budget of boxes ends first
+    assert ok[-1] and c[-1] == pytest.approx(upper, rel=1e-9) and upper * 0.99 <= lower <= upper
+
+
 def test_a_held_bound_is_below_the_relaxations_grid_point_and_close_to_it(seed41):
     model, tr, F = seed41
     value = best_point(model, tr, F, ("31",), STROKE, MARGIN, 0.014, 0.002)[1.0][0]

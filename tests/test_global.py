@@ -11,6 +11,7 @@ from conftest import recheck_case, run_cli, spiral_dict, write_yaml
 from prpr_nlp.evaluation.metrics import max_force, pose_table, singularity_crossings
 from prpr_nlp.io import scenario as S
 from prpr_nlp.methods.dp_initialiser import dp_paths, knot_poses, knot_windows, subdivided, within_speed_limit
+from prpr_nlp.methods.lower_bound import BOUND_ROUNDS
 from prpr_nlp.methods.whole_trajectory import WholeTrajectoryNLP
 from prpr_nlp.model import Model
 
@@ -439,8 +440,11 @@ def test_lower_bound_is_given_and_never_above_the_result(fixed):
     signs = st["lower_bound"]["signs"]
     assert min(e["N"] for e in signs.values()) == point
     for e in signs.values():
-        assert {"grid_N", "N", "iterations", "solves", "rounds", "poses_refined", "ipopt", "solve_s"} <= set(e)
+        assert {"grid_N", "N", "iterations", "solves", "rounds", "poses_refined", "ipopt", "solve_s",
+                "every_pose"} <= set(e)
         assert e["rounds"] >= 1 and e["solves"] >= 1 and e["poses_refined"] >= 1
+        # the figure stands for every pose, or the rounds ran out first (it is then the refined poses')
+        assert e["every_pose"] or e["rounds"] == BOUND_ROUNDS
         assert e["grid_N"] is None or e["N"] <= e["grid_N"] * (1 + 1e-12)  # the grid point is a value too
     assert st["lower_bound"]["bound_grid_m"] == 0.002
 

@@ -9,7 +9,9 @@ Leg i depends on ``rho_i1`` alone. Its column of ``J2^T`` is ``c_i = M_i n_i2``,
 vector of the distal leg and ``M_i`` constant at a pose (the force ``n_i2`` and its moment about
 the platform's point); ``M_i`` is read from the model's columns at two lengths and checked at every
 tabled one. As ``A_i`` slides along its side, ``n_i2`` turns monotonically, so over an interval of
-``rho_i1`` it stays on the arc between its ends. For any ``w``, ``w . F = sum_i tau2_i (w . c_i)``
+``rho_i1`` it stays on the arc between its ends; an interval holding a cell where it turns by 90
+degrees or more (``A_i`` passing next to ``B_i``) or turns back (``B_i`` on the side's line) is
+given every direction. For any ``w``, ``w . F = sum_i tau2_i (w . c_i)``
 (Eq. 2), so
 
     max_i |tau2_i| >= |w . F| / sum_i max_(n on arc_i) |(M_i^T w) . n|,
@@ -75,8 +77,11 @@ class PoseTables:
         if not resid <= 1e-9 * max(1.0, np.abs(self.c).max()):
             raise ArithmeticError(f"a leg's column is not M n_i2 at a pose (residual {resid:.3g})")
         step = _wrap(np.diff(np.arctan2(nv[..., 1], nv[..., 0]), axis=1))  # [k, x-1, leg]
-        if np.any(np.abs(step) >= np.pi / 2):
-            raise ArithmeticError("n_i2 turns by 90 degrees or more within one cell")
+        # a cell where n_i2 turns by 90 degrees or more: A_i passes next to B_i (B_i near the side's
+        # line, a large platform): its arc is not known from its ends, so a box holding it may point
+        # anywhere (seen: the seed with a 0.06 m platform, five combinations, where this raised)
+        big = np.abs(step) >= np.pi / 2  # [k, cell, leg]
+        self.cum_big = np.concatenate([np.zeros((K, 1, 3), int), np.cumsum(big, axis=1)], axis=1)
         first = np.arctan2(nv[:, :1, :, 1], nv[:, :1, :, 0])
         self.theta = np.concatenate([first, first + np.cumsum(step, axis=1)], axis=1)
         # a leg's direction is monotone along its side unless B_i is on the side's line: checked per cell
@@ -124,6 +129,7 @@ def _gather(tab, k, boxes) -> dict:
     t1, t2 = np.minimum(t_a, t_b), np.maximum(t_a, t_b)
     # a leg whose direction is not monotone in the box (B_i on its side's line): any direction
     wild = tab.cum[kk, hi_i, legs] - tab.cum[kk, lo_i + 1, legs] > 0
+    wild |= tab.cum_big[kk, hi_i, legs] - tab.cum_big[kk, lo_i, legs] > 0  # a cell lo..hi - 1 turns 90 degrees
     return {"t1": t1, "t2": np.where(wild, t1 + 2 * np.pi, t2), "A1": tab.A[kk, lo_i, legs],
             "A2": tab.A[kk, hi_i, legs], "B": tab.B[k],
             "dmax": np.maximum(tab.rho2[kk, lo_i, legs], tab.rho2[kk, hi_i, legs]),

@@ -91,7 +91,7 @@ def lower_bound(scenario, case, model, tr, F, stats, result=None, known=()):
             grid_value, (x, per_pose, _) = None, kept[0]
         S_ = np.flatnonzero(per_pose >= BOUND_WITHIN * per_pose.max())
         entry = {"grid_N": grid_value, "N": None, "iterations": 0, "solves": 0, "rounds": 0, "poses_refined": 0,
-                 "solve_s": 0.0}
+                 "solve_s": 0.0, "every_pose": False}
         verdicts = []
         starts = [r for r, _, _ in own[:1]] + ([] if own and x is own[0][0] else [x])  # the same start once
         for rnd in range(BOUND_ROUNDS):
@@ -131,6 +131,7 @@ def lower_bound(scenario, case, model, tr, F, stats, result=None, known=()):
                 model, tr, F, case.fixed, (lo, hi), margin, s.dp_grid_m, min(refined, key=lambda v: v[0])[1][held], sg)
             more = np.setdiff1d(np.flatnonzero(at > entry["N"] * (1 + BOUND_TOL)), S_)
             if not more.size:  # every other pose's grid value, an upper estimate of its own, is below the figure
+                entry["every_pose"] = True
                 break
             S_ = np.union1d(S_, more[np.argsort(-at[more], kind="stable")][:BOUND_ADD])
         entry["ipopt"] = ", ".join(dict.fromkeys(verdicts))  # the distinct verdicts, in order
