@@ -49,9 +49,10 @@ def test_a_pose_bound_is_below_every_point_near_its_best_and_anywhere(seed41, j,
 
 @pytest.mark.parametrize("sign", [1.0, -1.0])
 def test_a_leg_whose_direction_flips_within_a_cell_gives_a_bound_still_below_every_point(sign):
-    """A 0.06 m platform: at pose 749 of the seed spiral B_2 is 61 micrometres from side 2's line, and
-    n_22 turns by nearly 180 degrees within one cell (the tables raised there: no certificate in five
-    combinations). Such a cell's box may point anywhere: the bound stays below the model's points."""
+    """A 0.06 m platform: at pose 749 of the seed spiral B_2 is 23 micrometres from side 2's line, and
+    n_22 turns by 95 degrees within one cell (the tables raised there: no certificate in five
+    combinations). A box holding that cell may point anywhere, and the bound stays below the model's
+    points. (The turn is exact below 180 degrees, so here the figures are those of the cell's own arc.)"""
     sc = S.from_dict(spiral_dict(manipulator=spiral_dict()["manipulator"] | {"platform_side_m": 0.06})
                      | {"cases": [{"method": "global"}]})
     tr = sc.build_trajectory()
@@ -59,6 +60,11 @@ def test_a_leg_whose_direction_flips_within_a_cell_gives_a_bound_still_below_eve
     tab = cert.PoseTables(model, tr, F, [j], STROKE)
     flips = np.flatnonzero(np.diff(tab.cum_big[0, :, 1]))
     assert flips.size == 1 and tab.rho2[0, flips[0], 1] < 1e-4  # the cell where A_2 passes B_2
+    # a box holding it points anywhere (leg 2: the whole circle), one beside it does not
+    boxes = np.array([[[0, 16], [flips[0] - 1, flips[0] + 2], [0, 16]], [[0, 16], [flips[0] - 8, flips[0]], [0, 16]]])
+    parts = cert._gather(tab, np.zeros(2, int), boxes)
+    span = parts["t2"][:, 1] - parts["t1"][:, 1]
+    assert span[0] == pytest.approx(2 * np.pi) and span[1] < np.pi
     lower, upper, best = cert.pose_minimum(tab, 0, sign, MARGIN, STROKE, {}, [0, 1, 2])
     rng = np.random.default_rng(7)
     near_flip = np.clip(rng.uniform(*STROKE, (3, 20_000)) * [[1], [0], [1]] + [[0], [tab.g[flips[0]]], [0]]

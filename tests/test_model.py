@@ -53,8 +53,11 @@ def test_a_subset_of_the_outputs_is_the_same_numbers(outputs):
     assert list(part) == list(outputs)
     for name in outputs:
         assert part[name].shape == full[name].shape and np.array_equal(part[name], full[name])
-    with pytest.raises(ValueError, match=r"outputs: unknown \['tau3'\]"):
-        m.evaluate(tr.P, tr.phi, rho1, F, ("tau2", "tau3"))
+    for bad, message in [(("tau2", "tau3"), r"outputs: unknown \['tau3'\]"), ((), r"outputs: one or more names"),
+                         (("A", "A"), r"each once, got \['A', 'A'\]"),
+                         ("rho2", r"a sequence of names, got the string 'rho2'")]:
+        with pytest.raises(ValueError, match=message):
+            m.evaluate(tr.P, tr.phi, rho1, F, bad)
 
 
 def test_inverse_kinematics_matches_forward_placement():

@@ -39,6 +39,24 @@ def test_leg_tables_give_the_models_statics_on_uneven_grids(seed41):
         np.testing.assert_allclose(det[p].ravel(), d0, rtol=1e-9, atol=1e-15)
 
 
+@pytest.mark.parametrize("fixed,h", [(("21",), [0.1234]), (("11", "31"), [0.0517, 0.2666]),
+                                     (("11", "21", "31"), [0.2873, 0.2891, 0.2802])])
+def test_pose_values_at_held_lengths_off_the_grid_are_the_union_tables(seed41, fixed, h):
+    """pose_values tables held lengths off the coarse grid on their own: each pose's minimum over the
+    free lengths is the one of tables built on the union of the grid and those lengths, both signs."""
+    model, tr, F = seed41
+    coarse = rx.coarse_tables(model, tr, F, STROKE, 0.014)
+    union = rx.LegTables(model, tr, F, np.union1d(coarse.u, h), STROKE)
+    vals = rx.held_at(fixed, h, rx.grid(STROKE, 0.014))
+    finite = 0
+    for sign in (1.0, -1.0):
+        got = rx.pose_values(model, tr, F, fixed, STROKE, MARGIN, 0.014, h, sign, coarse)
+        want = rx.pose_minima(union, np.arange(tr.n_poses), MARGIN, vals, sign)[0]
+        assert np.array_equal(got, want)
+        finite += int(np.isfinite(want).sum())
+    assert finite >= tr.n_poses  # a sign where every pose has a feasible point: the comparison means something
+
+
 @pytest.mark.parametrize("fixed", [("21",), ("11", "31")])
 def test_held_table_is_the_max_over_poses_of_each_poses_min(seed41, fixed):
     """r(h) = max_k min_x c_k(h, x), by brute force through the model."""

@@ -10,8 +10,8 @@ vector of the distal leg and ``M_i`` constant at a pose (the force ``n_i2`` and 
 the platform's point); ``M_i`` is read from the model's columns at two lengths and checked at every
 tabled one. As ``A_i`` slides along its side, ``n_i2`` turns monotonically, so over an interval of
 ``rho_i1`` it stays on the arc between its ends; an interval holding a cell where it turns by 90
-degrees or more (``A_i`` passing next to ``B_i``) or turns back (``B_i`` on the side's line) is
-given every direction. For any ``w``, ``w . F = sum_i tau2_i (w . c_i)``
+degrees or more (``A_i`` passing next to ``B_i``: exact below 180, ambiguous at it) or turns back
+is given every direction. For any ``w``, ``w . F = sum_i tau2_i (w . c_i)``
 (Eq. 2), so
 
     max_i |tau2_i| >= |w . F| / sum_i max_(n on arc_i) |(M_i^T w) . n|,
@@ -78,8 +78,10 @@ class PoseTables:
             raise ArithmeticError(f"a leg's column is not M n_i2 at a pose (residual {resid:.3g})")
         step = _wrap(np.diff(np.arctan2(nv[..., 1], nv[..., 0]), axis=1))  # [k, x-1, leg]
         # a cell where n_i2 turns by 90 degrees or more: A_i passes next to B_i (B_i near the side's
-        # line, a large platform): its arc is not known from its ends, so a box holding it may point
-        # anywhere (seen: the seed with a 0.06 m platform, five combinations, where this raised)
+        # line, a large platform). Below 180 degrees the wrapped turn is still exact (n_i2 turns the
+        # same way all along the side); at 180, B_i on the line, it is ambiguous. Rather than trust a
+        # turn near that, a box holding such a cell may point anywhere (seen: the seed with a 0.06 m
+        # platform, pose 749, a turn of 95 degrees where this raised, and no certificate in five combinations)
         big = np.abs(step) >= np.pi / 2  # [k, cell, leg]
         self.cum_big = np.concatenate([np.zeros((K, 1, 3), int), np.cumsum(big, axis=1)], axis=1)
         first = np.arctan2(nv[:, :1, :, 1], nv[:, :1, :, 0])

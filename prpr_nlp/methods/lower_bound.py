@@ -122,8 +122,6 @@ def lower_bound(scenario, case, model, tr, F, stats, result=None, known=()):
                         refined.append((values[-1], r[0]))
                         break
             entry.update(N=min(values), poses_refined=int(S_.size), rounds=entry["rounds"] + 1)
-            if rnd == BOUND_ROUNDS - 1:
-                break
             # the other poses at the held lengths of the best refinement (or of the grid point): a
             # refined h may leave poses outside S_ far above its value (seen, 11 and 31 held: 293.7 N
             # on 101 poses, where the grid point's poses said nothing)
@@ -132,6 +130,8 @@ def lower_bound(scenario, case, model, tr, F, stats, result=None, known=()):
             more = np.setdiff1d(np.flatnonzero(at > entry["N"] * (1 + BOUND_TOL)), S_)
             if not more.size:  # every other pose's grid value, an upper estimate of its own, is below the figure
                 entry["every_pose"] = True
+                break
+            if rnd == BOUND_ROUNDS - 1:  # the rounds ran out: the figure is the refined poses' only
                 break
             S_ = np.union1d(S_, more[np.argsort(-at[more], kind="stable")][:BOUND_ADD])
         entry["ipopt"] = ", ".join(dict.fromkeys(verdicts))  # the distinct verdicts, in order

@@ -17,7 +17,8 @@ joints ``Fr`` and held ``H``:
 
 Parameters ``p = [s, stage, t_cap]``.
 
-Stage 1 minimises ``t`` subject to ``-t <= tau_j(k) <= t`` (six actuators, every pose; with
+Stage 1 minimises ``t`` subject to ``-t <= tau_i2(k) <= t`` (the three distal actuators, every
+pose: ``|tau_i1| <= |tau_i2|``, Eq. 4, so the largest of the six forces is a distal one; with
 ``segment_points``, also at interior points of the straight segments between poses, whose
 ``tau2`` are variables ``T2s`` too when lifted), the strokes, the velocity limits as finite
 differences between consecutive poses, ``s det(J2(k)) >= margin`` at every pose, the
@@ -94,7 +95,7 @@ MUMPS_MEM_PERCENT = 1000
 #: factorisation. The same pass, the same iterates and optimum, in 3.6 s unscaled, 3.8 s without
 #: the permuting scaling (ICNTL(6) 0), 4.3 s with ICNTL(8) 8, 6.3 s at a pivot tolerance of 1e-8
 #: (and 464 s with the AMF ordering). The other solves of the seed's eight and of the figure-eight
-#: are as fast either way (docs/whole_trajectory_evidence.md, section 18).
+#: are as fast either way (docs/whole_trajectory_evidence.md, section 19).
 MUMPS_SCALING = 0
 
 IPOPT_DEFAULTS = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-8,

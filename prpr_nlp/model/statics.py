@@ -138,7 +138,8 @@ class Model:
         return statics_expressions(self.geometry, self.redundant, P, phi, rho1, F)
 
     def pose_map(self, n: int, outputs: tuple | None = None) -> ca.Function:
-        key = (n, outputs or self.OUTPUTS)
+        """:attr:`pose` (or its outputs ``outputs`` alone) mapped over ``n`` poses, made once."""
+        key = (n, self.OUTPUTS if outputs is None else tuple(outputs))
         if key not in self._maps:
             self._maps[key] = self._pose_of(key[1]).map(n)
         return self._maps[key]
@@ -151,9 +152,13 @@ class Model:
         ``det_J2`` (N,), ``A``, ``B`` (N, 2, 3) and ``J2T`` (N, 3, 3); ``outputs`` (names of
         :attr:`OUTPUTS`) only those, computed alone.
         """
+        if isinstance(outputs, str):
+            raise ValueError(f"outputs: a sequence of names, got the string {outputs!r}")
         outputs = self.OUTPUTS if outputs is None else tuple(outputs)
         if not set(outputs) <= set(self.OUTPUTS):
             raise ValueError(f"outputs: unknown {sorted(set(outputs) - set(self.OUTPUTS))}")
+        if not outputs or len(set(outputs)) < len(outputs):
+            raise ValueError(f"outputs: one or more names, each once, got {list(outputs)}")
         P = np.ascontiguousarray(np.atleast_2d(np.asarray(P, float)))
         N = P.shape[0]
         ins = [P] + [np.ascontiguousarray(np.broadcast_to(np.asarray(x, float), shape))
