@@ -57,6 +57,22 @@ def test_pose_values_at_held_lengths_off_the_grid_are_the_union_tables(seed41, f
     assert finite >= tr.n_poses  # a sign where every pose has a feasible point: the comparison means something
 
 
+def test_pose_values_reuse_the_free_legs_products_for_every_held_leg(seed41):
+    """With one held leg, pose_values makes the two free legs' products once per coarse tables and
+    reuses them: over one set of tables, each leg held in turn and at two lengths, every pose's value
+    is the one of tables built on the union, bit for bit (a product of the wrong pair would not be)."""
+    model, tr, F = seed41
+    coarse = rx.coarse_tables(model, tr, F, STROKE, 0.014)
+    for fixed in (("11",), ("21",), ("31",), ("11",)):
+        for h in ([0.1234], [0.2011]):
+            union = rx.LegTables(model, tr, F, np.union1d(coarse.u, h), STROKE)
+            want = rx.pose_minima(union, np.arange(tr.n_poses), MARGIN, rx.held_at(fixed, h, rx.grid(STROKE, 0.014)),
+                                  1.0)[0]
+            got = rx.pose_values(model, tr, F, fixed, STROKE, MARGIN, 0.014, h, 1.0, coarse)
+            assert np.isfinite(want).sum() >= tr.n_poses // 2 and np.array_equal(got, want)
+    assert sorted(coarse.crosses) == ["x12", "x23", "x31"]
+
+
 @pytest.mark.parametrize("fixed", [("21",), ("11", "31")])
 def test_held_table_is_the_max_over_poses_of_each_poses_min(seed41, fixed):
     """r(h) = max_k min_x c_k(h, x), by brute force through the model."""

@@ -72,6 +72,7 @@ class PoseTables:
         Nab = np.stack([nv[:, 0], nv[:, -1]], axis=-1)  # [k, leg, xy, 2]
         Cab = np.stack([self.c[:, 0], self.c[:, -1]], axis=-1)  # [k, leg, row, 2]
         self.M = Cab @ np.linalg.inv(Nab)  # [k, leg, 3, 2]
+        self.M_polar = _polar(self.M)  # a pose's, read by every box of it (the det's enclosure)
         resid = np.abs(self.M[:, None, :, :, 0] * nv[..., 0, None] + self.M[:, None, :, :, 1] * nv[..., 1, None]
                        - self.c).max()  # M n at every length (an einsum here took 4 times longer)
         if not resid <= 1e-9 * max(1.0, np.abs(self.c).max()):
@@ -95,14 +96,19 @@ class PoseTables:
 
 def _arc_abs_max(g, t1, t2):
     """``max |g . (cos t, sin t)|`` over ``t`` in ``[t1, t2]`` (``t1 <= t2``), exactly."""
-    r, ph = np.hypot(g[..., 0], g[..., 1]), np.arctan2(g[..., 1], g[..., 0])
+    r, ph = _polar(g)
     hit = np.ceil((t1 - ph) / np.pi) <= np.floor((t2 - ph) / np.pi)
     return r * np.where(hit, 1.0, np.maximum(np.abs(np.cos(t1 - ph)), np.abs(np.cos(t2 - ph))))
 
 
-def _arc_range(m, t1, t2):
-    """The range of ``m . (cos t, sin t)`` over ``[t1, t2]``, exactly: (lo, hi)."""
-    r, ph = np.hypot(m[..., 0], m[..., 1]), np.arctan2(m[..., 1], m[..., 0])
+def _polar(m):
+    """``m`` (.., 2) as its length and angle."""
+    return np.hypot(m[..., 0], m[..., 1]), np.arctan2(m[..., 1], m[..., 0])
+
+
+def _arc_range(r, ph, t1, t2):
+    """The range of ``m . (cos t, sin t)`` over ``[t1, t2]``, exactly, ``m`` given as
+    :func:`_polar` ``(r, ph)``: (lo, hi)."""
     top = np.ceil((t1 - ph) / (2 * np.pi)) <= np.floor((t2 - ph) / (2 * np.pi))
     bot = np.ceil((t1 - ph - np.pi) / (2 * np.pi)) <= np.floor((t2 - ph - np.pi) / (2 * np.pi))
     e1, e2 = r * np.cos(t1 - ph), r * np.cos(t2 - ph)
@@ -110,8 +116,9 @@ def _arc_range(m, t1, t2):
 
 
 def _imul(a, b):
-    p = np.stack([a[0] * b[0], a[0] * b[1], a[1] * b[0], a[1] * b[1]])
-    return p.min(axis=0), p.max(axis=0)
+    # pairwise minima and maxima, not a stack's: the same values, without copying four arrays into one
+    p, q, r, s = a[0] * b[0], a[0] * b[1], a[1] * b[0], a[1] * b[1]
+    return np.minimum(np.minimum(p, q), np.minimum(r, s)), np.maximum(np.maximum(p, q), np.maximum(r, s))
 
 
 def _isub(a, b):
@@ -136,7 +143,8 @@ def _gather(tab, k, boxes) -> dict:
             "A2": tab.A[kk, hi_i, legs], "B": tab.B[k],
             "dmax": np.maximum(tab.rho2[kk, lo_i, legs], tab.rho2[kk, hi_i, legs]),
             "C": np.stack([tab.c[k, mid[:, i], i] for i in range(3)], axis=-1),  # (B, row, leg)
-            "a": tab.a[kk, mid, legs], "rho2": tab.rho2[kk, mid, legs], "M": tab.M[k], "F": tab.F[k]}
+            "a": tab.a[kk, mid, legs], "rho2": tab.rho2[kk, mid, legs], "M": tab.M[k], "M_r": tab.M_polar[0][k],
+            "M_ph": tab.M_polar[1][k], "F": tab.F[k]}
 
 
 def _gather_all(items, boxes, who) -> tuple:
@@ -168,7 +176,7 @@ def _evaluate(parts: dict, sign, margin, stroke):
     dmin = np.linalg.norm(A1 + u[..., None] * seg - B, axis=-1)
     out = np.any((parts["dmax"] < stroke[0]) | (dmin > stroke[1]), axis=1)
     # the sign's margin: an enclosure of det = c1 . (c2 x c3), every leg's and row's range at once
-    c_lo, c_hi = _arc_range(M, t1[:, :, None], t2[:, :, None])  # (B, leg, row)
+    c_lo, c_hi = _arc_range(parts["M_r"], parts["M_ph"], t1[:, :, None], t2[:, :, None])  # (B, leg, row)
     c = [[(c_lo[:, i, r], c_hi[:, i, r]) for r in range(3)] for i in range(3)]
     x23 = [_isub(_imul(c[1][1], c[2][2]), _imul(c[1][2], c[2][1])),
            _isub(_imul(c[1][2], c[2][0]), _imul(c[1][0], c[2][2])),
@@ -178,11 +186,12 @@ def _evaluate(parts: dict, sign, margin, stroke):
     # the centre: its columns, forces and feasibility
     C = parts["C"]
     with np.errstate(all="ignore"):
-        Ci = np.linalg.inv(np.where(np.abs(np.linalg.det(C))[:, None, None] > 1e-300, C, np.eye(3)))
+        det_C = np.linalg.det(C)
+        Ci = np.linalg.inv(np.where(np.abs(det_C)[:, None, None] > 1e-300, C, np.eye(3)))
         tau2 = (Ci @ F[:, :, None])[..., 0]
         cost = np.max(np.maximum(1.0, np.abs(parts["a"])) * np.abs(tau2), axis=1)
         rho2 = parts["rho2"]
-        ok = np.all((rho2 >= stroke[0]) & (rho2 <= stroke[1]), axis=1) & (sign * np.linalg.det(C) >= margin)
+        ok = np.all((rho2 >= stroke[0]) & (rho2 <= stroke[1]), axis=1) & (sign * det_C >= margin)
         value = np.where(ok, cost, np.inf)
         # the bound: w = row j of C^-1, g_i = M_i^T w, max over the arcs of |g_i . n|, every j and i at once
         g = sum(M[:, None, :, r, :] * Ci[:, :, r, None, None] for r in range(3))  # (b, j, i, s)

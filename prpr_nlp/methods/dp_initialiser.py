@@ -69,7 +69,7 @@ def grid_costs(cols, a, rho2, F, stroke):
                       [ok[:, i] for i in range(3)], F)
 
 
-def axis_costs(c, sc, ok, F):
+def axis_costs(c, sc, ok, F, crosses=None):
     """The largest |tau| and det(J2) of one pose on the grid ``x1 x x2 x x3`` whose axis i
     gives leg i ``n_i`` values: ``c[i]`` (n_i, 3) the columns of ``J2^T``, ``sc[i]`` (n_i,)
     ``max(1, |a_i|)`` and ``ok[i]`` (n_i,) whether ``rho_i2`` is within the stroke.
@@ -79,20 +79,30 @@ def axis_costs(c, sc, ok, F):
     axes of the grid only, so the whole grid costs a few n^3 array operations
     instead of n^3 model evaluations. ``|tau1_i| = |a_i| |tau2_i|`` (Eq. 4). A grid
     point where a distal length leaves the stroke costs +inf, as in :func:`cost_function`.
+
+    ``crosses``: some of ``x23 = c2 x c3``, ``x31``, ``x12`` and their ``|F . x|``, by name, as
+    :func:`cross_terms` makes them, when the caller reuses them (two free legs' product does not
+    depend on the held one's length: :func:`~prpr_nlp.methods.relaxation.pose_values`).
     """
     c1, c2, c3 = c  # leading axes, if any, are poses: the same for every argument
-    x23 = _outer_cross(c2, c3)  # [x2, x3]
-    x31 = _outer_cross(c3, c1)  # [x3, x1]
-    x12 = _outer_cross(c1, c2)  # [x1, x2]
+    pairs = {"x23": (c2, c3), "x31": (c3, c1), "x12": (c1, c2)}
+    made = {name: (crosses or {}).get(name) or cross_terms(*ab, F) for name, ab in pairs.items()}
+    (x23, f23), (_, f31), (_, f12) = made["x23"], made["x31"], made["x12"]
     det = np.einsum("...ad,...bcd->...abc", c1, x23)
-    Fd = lambda X: np.abs(np.einsum("...abd,...d->...ab", X, F))  # noqa: E731
-    t1 = sc[0][..., :, None, None] * Fd(x23)[..., None, :, :]
-    t2 = sc[1][..., None, :, None] * np.swapaxes(Fd(x31), -1, -2)[..., :, None, :]
-    t3 = sc[2][..., None, None, :] * Fd(x12)[..., :, :, None]
+    t1 = sc[0][..., :, None, None] * f23[..., None, :, :]
+    t2 = sc[1][..., None, :, None] * np.swapaxes(f31, -1, -2)[..., :, None, :]
+    t3 = sc[2][..., None, None, :] * f12[..., :, :, None]
     with np.errstate(divide="ignore", invalid="ignore"):
         cost = np.maximum(np.maximum(t1, t2), t3) / np.abs(det)
     ok3 = ok[0][..., :, None, None] & ok[1][..., None, :, None] & ok[2][..., None, None, :]
     return np.where(ok3, cost, np.inf), det
+
+
+def cross_terms(a, b, F):
+    """``(x, |F . x|)``, ``x = a x b`` for every pair (:func:`_outer_cross`): a numerator of
+    Cramer's rule in :func:`axis_costs`, over the grid of two legs."""
+    x = _outer_cross(a, b)
+    return x, np.abs(np.einsum("...abd,...d->...ab", x, F))
 
 
 def _outer_cross(a, b):

@@ -22,7 +22,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..model.combinations import free_indices
-from .dp_initialiser import axis_costs, grid, leg_columns
+from .dp_initialiser import axis_costs, cross_terms, grid, leg_columns
 
 
 def held_at(fixed, h, free_values) -> list:
@@ -81,6 +81,7 @@ class LegTables:
         cols, a, rho2 = leg_columns(model, tr, F, self.u)
         lo, hi = stroke
         self.cols, self.sc, self.ok = cols, np.maximum(1.0, np.abs(a)), (rho2 >= lo) & (rho2 <= hi)
+        self.crosses = {}  # pose_values': two free legs' cross_terms over u, every pose, by name
 
     def index(self, values) -> list:
         """Indices into ``u`` of each leg's grid values (every one a value of ``u``)."""
@@ -94,14 +95,15 @@ class LegTables:
         return leg_costs([(self, idx[i]) for i in range(3)], poses)
 
 
-def leg_costs(legs, poses):
+def leg_costs(legs, poses, crosses=None):
     """:meth:`LegTables.costs` with leg i read from its own tables: ``legs[i] = (tables, idx)``, the
-    indices of its grid values in them (the same ``F``), so that a held length is tabled alone."""
+    indices of its grid values in them (the same ``F``), so that a held length is tabled alone.
+    ``crosses``: :func:`~prpr_nlp.methods.dp_initialiser.axis_costs`'s, at these poses."""
     at = [(t, np.asarray(poses)[:, None], np.asarray(ix)[None, :]) for t, ix in legs]
     c = [t.cols[k, ix, :, i] for i, (t, k, ix) in enumerate(at)]  # only the rows read: no copy of a table
     sc = [t.sc[k, ix, i] for i, (t, k, ix) in enumerate(at)]
     ok = [t.ok[k, ix, i] for i, (t, k, ix) in enumerate(at)]
-    return axis_costs(c, sc, ok, legs[0][0].F[poses])
+    return axis_costs(c, sc, ok, legs[0][0].F[poses], crosses)
 
 
 #: Grid points evaluated at once (poses x grid): a few arrays of this many doubles.
@@ -131,15 +133,17 @@ def held_table(tab: LegTables, poses, fixed, margin: float, values, signs=(1.0, 
     return R
 
 
-def pose_minima(tab: LegTables, poses, margin: float, values, sign: float, legs=None):
+def pose_minima(tab: LegTables, poses, margin: float, values, sign: float, legs=None, crosses=None):
     """Each pose's own minimum of the cost, leg i on the grid ``values[i]`` (a held leg: one
     value), and where it is: ``(per_pose (P,), x (P, 3))``. ``legs``: each leg's tables and
-    indices of ``values[i]`` in them (:func:`leg_costs`), instead of ``tab`` for all three."""
+    indices of ``values[i]`` in them (:func:`leg_costs`), instead of ``tab`` for all three;
+    ``crosses``: :func:`~prpr_nlp.methods.dp_initialiser.axis_costs`'s, at every pose of ``poses``."""
     legs = [(tab, ix) for ix in tab.index(values)] if legs is None else legs
     shape = [len(v) for v in values]
     per_pose, x = np.empty(len(poses)), np.zeros((len(poses), 3))
     for j in _chunks(len(poses), shape):
-        c, det = leg_costs(legs, poses[j])
+        at = slice(j[0], j[-1] + 1)  # a chunk is a range: a view of the crosses, not a copy
+        c, det = leg_costs(legs, poses[j], crosses and {n: (X[at], f[at]) for n, (X, f) in crosses.items()})
         cs = np.where(sign * det >= margin, c, np.inf).reshape(len(j), -1)
         k = np.argmin(cs, axis=1)
         per_pose[j] = cs[np.arange(len(j)), k]
@@ -240,7 +244,14 @@ def pose_values(model, tr, F, fixed, stroke, margin: float, coarse: float, h, si
     at_h = LegTables(model, tr, F, np.asarray(h, float), stroke) if held else None  # h[j]: column j
     on_grid = tab.index([gc])[0]
     legs = [(tab, on_grid) if i in free else (at_h, np.array([held.index(i)])) for i in range(3)]
-    return pose_minima(tab, np.arange(tr.n_poses), margin, held_at(fixed, h, gc), sign, legs)[0]
+    crosses = None
+    if len(held) == 1:  # the two free legs' numerator of Cramer's rule is the same for every h: made once
+        name, (a, b) = {0: ("x23", (1, 2)), 1: ("x31", (2, 0)), 2: ("x12", (0, 1))}[held[0]]
+        if name not in tab.crosses:
+            cols = tab.cols[:, on_grid]  # (N, n_g, row, leg)
+            tab.crosses[name] = cross_terms(cols[..., a], cols[..., b], tab.F)
+        crosses = {name: tab.crosses[name]}
+    return pose_minima(tab, np.arange(tr.n_poses), margin, held_at(fixed, h, gc), sign, legs, crosses)[0]
 
 
 def coarse_tables(model, tr, F, stroke, coarse: float) -> LegTables:
