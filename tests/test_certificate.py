@@ -65,6 +65,11 @@ def test_a_leg_whose_direction_flips_within_a_cell_gives_a_bound_still_below_eve
     parts = cert._gather(tab, np.zeros(2, int), boxes)
     span = parts["t2"][:, 1] - parts["t1"][:, 1]
     assert span[0] == pytest.approx(2 * np.pi) and span[1] < np.pi
+    # the coarse tables too: a box holding the cell, on their lengths, may point anywhere
+    coarse = cert.PoseTables(model, tr, F, [j], STROKE, cert.COARSE)
+    c0 = flips[0] // 16 * 16
+    wild = cert._gather(coarse, np.zeros(1, int), np.array([[[0, 16], [c0, c0 + 16], [0, 16]]]))
+    assert wild["t2"][0, 1] - wild["t1"][0, 1] == pytest.approx(2 * np.pi)
     lower, upper, best = cert.pose_minimum(tab, 0, sign, MARGIN, STROKE, {}, [0, 1, 2])
     rng = np.random.default_rng(7)
     near_flip = np.clip(rng.uniform(*STROKE, (3, 20_000)) * [[1], [0], [1]] + [[0], [tab.g[flips[0]]], [0]]
@@ -75,6 +80,56 @@ def test_a_leg_whose_direction_flips_within_a_cell_gives_a_bound_still_below_eve
     assert ok[:20_000].sum() > 500 and c[ok].min() >= lower * (1 - 1e-12)
     # not within TOL of it here: at this pose and the next (no flip there) the budget of boxes ends first
     assert ok[-1] and c[-1] == pytest.approx(upper, rel=1e-9) and upper * 0.99 <= lower <= upper
+
+
+def _aligned_boxes(rng, n, step):
+    """Boxes as the branch and bound makes them (halves of halves of the stroke's cells), each at least
+    ``2 step`` cells wide: their ends and middles are on the coarse tables' lengths."""
+    widths = 2 ** rng.integers(int(np.log2(2 * step)), int(np.log2(cert.CELLS)) + 1, (n, 3))
+    lo = rng.integers(0, cert.CELLS // widths) * widths
+    return np.stack([lo, lo + widths], axis=-1)
+
+
+def test_a_box_reads_the_same_figures_from_the_coarse_tables_as_from_the_full_ones(seed41):
+    """TieredTables: a box whose ends and middle are on every COARSE-th length reads the coarse tables;
+    there every figure is the full tables' (the same lengths, the same model), the arcs' ends up to turns
+    of 2 pi and rounding, and a narrower box is sent to the full tables."""
+    model, tr, F = seed41
+    poses = [3, 17, 40]
+    full = cert.PoseTables(model, tr, F, poses, STROKE)
+    coarse = cert.PoseTables(model, tr, F, poses, STROKE, cert.COARSE)
+    assert np.array_equal(coarse.g, full.g[::cert.COARSE])
+    rng = np.random.default_rng(3)
+    boxes, k = _aligned_boxes(rng, 300, cert.COARSE), rng.integers(0, 3, 300)
+    a, b = cert._gather(full, k, boxes), cert._gather(coarse, k, boxes)
+    for name in ("A1", "A2", "B", "dmax", "C", "a", "rho2", "M", "F"):
+        assert np.array_equal(a[name], b[name]), name
+    np.testing.assert_allclose(b["t2"] - b["t1"], a["t2"] - a["t1"], rtol=0, atol=1e-12)
+    turns = (b["t1"] - a["t1"]) / (2 * np.pi)
+    np.testing.assert_allclose(turns, np.round(turns), rtol=0, atol=1e-12)
+    # through the tiers: those boxes at the coarse tables, one a cell wide at the full ones
+    tiers = cert.TieredTables(model, tr, F, STROKE)
+    narrow = np.array([[[0, 1], [0, 4096], [8, 16]]])
+    tables, group, index = cert._resolve([(tiers, j) for j in poses], np.concatenate([boxes[:2], narrow]),
+                                         np.array([0, 1, 2]))
+    assert [t.step for t in tables] == [cert.COARSE, 1] and group.tolist() == [0, 0, 1] and index.tolist() == [0, 1, 0]
+
+
+@pytest.mark.parametrize("held", [{}, {1: (1024, 1536)}, {0: (0, 2048), 2: (2048, 2560)}])
+def test_the_tiered_tables_give_a_poses_bound_of_its_full_tables(seed41, held):
+    """pose_minima over TieredTables (the coarse tables for wide boxes, the full ones below) proves the
+    bound and finds the value of the full tables alone, at several poses, held lengths or none."""
+    model, tr, F = seed41
+    free = [i for i in range(3) if i not in held]
+    poses = [0, 21, 33]
+    width = min((b - a for a, b in held.values()), default=1)
+    tiers = cert.TieredTables(model, tr, F, STROKE)
+    got = cert.pose_minima([(tiers, j) for j in poses], 1.0, MARGIN, STROKE, held, free, min_width=width)
+    full = cert.PoseTables(model, tr, F, poses, STROKE)
+    want = cert.pose_minima([(full, q) for q in range(3)], 1.0, MARGIN, STROKE, held, free, min_width=width)
+    for (lo_g, up_g, x_g), (lo_w, up_w, x_w) in zip(got, want):
+        assert lo_g == pytest.approx(lo_w, rel=1e-12) and up_g == pytest.approx(up_w, rel=1e-12)
+        assert np.isfinite(up_w) and np.array_equal(x_g, x_w)
 
 
 def test_a_held_bound_is_below_the_relaxations_grid_point_and_close_to_it(seed41):

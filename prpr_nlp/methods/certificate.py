@@ -11,8 +11,9 @@ the platform's point); ``M_i`` is read from the model's columns at two lengths a
 tabled one. As ``A_i`` slides along its side, ``n_i2`` turns monotonically, so over an interval of
 ``rho_i1`` it stays on the arc between its ends; an interval holding a cell where it turns by 90
 degrees or more (``A_i`` passing next to ``B_i``: exact below 180, ambiguous at it) or turns back
-is given every direction. For any ``w``, ``w . F = sum_i tau2_i (w . c_i)``
-(Eq. 2), so
+is given every direction. A box wide enough reads tables of every eighth length (:data:`COARSE`): a
+cell of those is eight over which ``n_i2`` turns one way, so the rules hold for it as for one cell.
+For any ``w``, ``w . F = sum_i tau2_i (w . c_i)`` (Eq. 2), so
 
     max_i |tau2_i| >= |w . F| / sum_i max_(n on arc_i) |(M_i^T w) . n|,
 
@@ -50,13 +51,14 @@ def _wrap(a):
 
 
 class PoseTables:
-    """Per pose of ``poses`` and leg, on ``CELLS + 1`` lengths over the stroke, from the model:
-    the columns' matrices ``M`` (k, leg, 3, 2), the unwrapped angle ``theta`` of ``n_i2``, the
-    columns ``c``, ``a_i``, ``rho_i2``, and the points ``A_i`` and ``B_i``."""
+    """Per pose of ``poses`` and leg, on ``CELLS + 1`` lengths over the stroke (every ``step``-th of
+    them: ``CELLS / step`` cells), from the model: the columns' matrices ``M`` (k, leg, 3, 2), the
+    unwrapped angle ``theta`` of ``n_i2``, the columns ``c``, ``a_i``, ``rho_i2``, and the points
+    ``A_i`` and ``B_i``. Boxes are given in cells of ``CELLS`` (:func:`_gather` reads them in its own)."""
 
-    def __init__(self, model, tr, F, poses, stroke):
-        self.poses, self.F = np.asarray(poses), np.asarray(F)[poses]
-        self.g = np.linspace(*stroke, CELLS + 1)
+    def __init__(self, model, tr, F, poses, stroke, step: int = 1):
+        self.poses, self.F, self.step = np.asarray(poses), np.asarray(F)[poses], step
+        self.g = np.linspace(*stroke, CELLS + 1)[::step]  # the same lengths at either step
         K, n = self.poses.size, self.g.size
         rep = lambda X: np.repeat(np.asarray(X)[poses], n, axis=0)  # noqa: E731
         ev = model.evaluate(rep(tr.P), rep(tr.phi), np.tile(self.g[:, None], (K, 3)), rep(F),
@@ -133,7 +135,10 @@ def _gather(tab, k, boxes) -> dict:
     """What the bound of each box (B, 3, 2) of cell indices at the poses ``k`` (B,) of ``tab`` reads
     from the tables: the arcs' ends, the ends' points, the centre's columns, and the pose's M and F."""
     lo_i, hi_i = boxes[..., 0], boxes[..., 1]  # (B, 3): index of the lengths at the ends
-    legs, mid, kk = np.arange(3), (lo_i + hi_i) // 2, k[:, None]
+    mid = (lo_i + hi_i) // 2
+    if tab.step > 1:  # every index is on its lengths (_resolve): in its own units
+        lo_i, hi_i, mid = lo_i // tab.step, hi_i // tab.step, mid // tab.step
+    legs, kk = np.arange(3), k[:, None]
     t_a, t_b = tab.theta[kk, lo_i, legs], tab.theta[kk, hi_i, legs]
     t1, t2 = np.minimum(t_a, t_b), np.maximum(t_a, t_b)
     # a leg whose direction is not monotone in the box (B_i on its side's line): any direction
@@ -147,21 +152,67 @@ def _gather(tab, k, boxes) -> dict:
             "M_ph": tab.M_polar[1][k], "F": tab.F[k]}
 
 
+#: The coarse tables' spacing, in cells: a box whose ends and middle are all on it reads them (every
+#: box at least ``2 COARSE`` cells wide, as the boxes are halves of halves); a narrower one reads the
+#: pose's full tables, made the first time a box needs them. The seed's certificates (both signs): 667
+#: and 373 poses tabled coarse, none in full, with all three held; 21 held 409 and 237, 70 in full;
+#: nothing held 5 and 4, 5 and 3 in full. The figures are the full tables' (the arcs' ends to 1e-12).
+COARSE = 8
+
+
+class TieredTables:
+    """The :class:`PoseTables` of the poses asked for, at two resolutions: every :data:`COARSE`-th length
+    and every length, each made when first needed, the poses new to it in one evaluation."""
+
+    def __init__(self, model, tr, F, stroke):
+        self._args, self._stroke = (model, tr, F), stroke
+        self._made = {1: {}, COARSE: {}}
+
+    def tables(self, ks, step: int) -> list:
+        """``(tables, index)`` of each pose of ``ks`` at ``step`` (1 or :data:`COARSE`)."""
+        made = self._made[step]
+        new = [k for k in dict.fromkeys(ks) if k not in made]
+        if new:
+            tab = PoseTables(*self._args, new, self._stroke, step)
+            made.update({k: (tab, j) for j, k in enumerate(new)})
+        return [made[k] for k in ks]
+
+
+def _resolve(items, boxes, who) -> tuple:
+    """Each box's tables: its item's, or, when the items are ``(tiers, k)`` of one :class:`TieredTables`,
+    the pose's coarse tables unless an end or the middle of the box is off them (then its full ones).
+    Returns ``(tables, group, index)``: the distinct tables, each box's among them and its pose's index there."""
+    tiers = items[0][0]
+    if not isinstance(tiers, TieredTables):
+        resolved, at = items, who
+    else:
+        assert all(t is tiers for t, _ in items), "one TieredTables for every item"
+        mid = (boxes[..., 0] + boxes[..., 1]) // 2
+        fine = np.any(boxes % COARSE != 0, axis=(1, 2)) | np.any(mid % COARSE != 0, axis=1)
+        pairs, at = np.unique(2 * who + fine, return_inverse=True)  # a pose at one resolution
+        resolved = [None] * len(pairs)
+        for st in (COARSE, 1):  # the poses that need a resolution's tables, tabled together
+            js = [j for j, p in enumerate(pairs) if bool(p % 2) == (st == 1)]
+            for j, r in zip(js, tiers.tables([items[pairs[j] // 2][1] for j in js], st)):
+                resolved[j] = r
+    tab_ids = [id(t) for t, _ in resolved]
+    first = dict(zip(dict.fromkeys(tab_ids), itertools.count()))
+    tables = [resolved[tab_ids.index(t)][0] for t in first]
+    return tables, np.array([first[t] for t in tab_ids])[at], np.array([k for _, k in resolved])[at]
+
+
 def _gather_all(items, boxes, who) -> tuple:
-    """:func:`_gather` of every box, box b at pose ``items[who[b]]`` (``(tables, k)``), in one call a
-    table (the poses tabled together share one), and the boxes' order grouped by pose, each pose's in
-    the order given: ``(parts, order)``, the parts of ``boxes[order]``."""
-    tab_of = [id(t) for t, _ in items]
-    group = dict(zip(dict.fromkeys(tab_of), itertools.count()))
-    group_of, k_of = np.array([group[t] for t in tab_of]), np.array([k for _, k in items])
+    """:func:`_gather` of every box, box b at pose ``items[who[b]]`` (``(tables, k)``, or ``(tiers, k)``
+    of :class:`TieredTables`), in one call a table (the poses tabled together share one), and the boxes'
+    order grouped by pose, each pose's in the order given: ``(parts, order)``, the parts of ``boxes[order]``."""
+    tables, group, index = _resolve(items, boxes, who)
     src, parts = [], []
-    for key, gi in group.items():
-        on = np.flatnonzero(group_of[who] == gi)
-        if on.size:
-            src.append(on)
-            parts.append(_gather(items[tab_of.index(key)][0], k_of[who[on]], boxes[on]))
+    for gi, tab in enumerate(tables):
+        on = np.flatnonzero(group == gi)
+        src.append(on)
+        parts.append(_gather(tab, index[on], boxes[on]))
     src = np.concatenate(src)
-    order = np.argsort(who[src], kind="stable")
+    order = np.lexsort((src, who[src]))  # by pose, and a pose's boxes in the order given
     return {name: np.concatenate([x[name] for x in parts])[order] for name in parts[0]}, src[order]
 
 
@@ -214,9 +265,9 @@ def pose_minimum(tab, k, sign, margin, stroke, held_cells: dict, free, tol=TOL, 
 
 def pose_minima(items, sign, margin, stroke, held_cells: dict, free, tol=TOL, max_boxes=MAX_BOXES,
                 stop_above=np.inf, min_width: int = 1) -> list:
-    """:func:`pose_minimum` at several poses at once, ``items`` a list of ``(tables, k)``: each pose's
-    boxes are the same and split the same as on its own (so the same figures); they are evaluated
-    together, which spares the Python of a round per pose."""
+    """:func:`pose_minimum` at several poses at once, ``items`` a list of ``(tables, k)`` (or ``(tiers,
+    k)``, :class:`TieredTables`): each pose's boxes are the same and split the same as on its own (so the
+    same figures); they are evaluated together, which spares the Python of a round per pose."""
     P = len(items)
     # the first boxes: each free length's stroke cut in FIRST_CUTS (fewer rounds of Python, same boxes)
     cuts = np.linspace(0, CELLS, FIRST_CUTS + 1).astype(int)
@@ -224,6 +275,7 @@ def pose_minima(items, sign, margin, stroke, held_cells: dict, free, tol=TOL, ma
     mesh = np.meshgrid(*[np.arange(len(a)) for a in axes], indexing="ij")
     first = np.stack([axes[i][mesh[i].ravel()] for i in range(3)], axis=1)  # (B, 3, 2)
     boxes, who = np.tile(first, (P, 1, 1)), np.repeat(np.arange(P), len(first))
+    g = np.linspace(*stroke, CELLS + 1)
     upper, floor, seen, best = np.full(P, np.inf), np.full(P, np.inf), np.zeros(P, int), [None] * P
     done: dict[int, tuple] = {}
     held = [i for i in range(3) if i not in free]
@@ -236,7 +288,7 @@ def pose_minima(items, sign, margin, stroke, held_cells: dict, free, tol=TOL, ma
         np.minimum.at(low, who, val)
         for q in np.flatnonzero(low < upper):
             j = np.flatnonzero((who == q) & (val == low[q]))[0]  # the first of the pose's least
-            upper[q], best[q] = low[q], items[q][0].g[(boxes[j, :, 0] + boxes[j, :, 1]) // 2]
+            upper[q], best[q] = low[q], g[(boxes[j, :, 0] + boxes[j, :, 1]) // 2]
         width = boxes[..., 1] - boxes[..., 0]
         split = (lb < upper[who] * (1 - tol)) & (width[:, free].max(axis=1, initial=0) > max(1, min_width))
         split &= seen[who] < max_boxes
@@ -296,15 +348,8 @@ def certified_bound(model, tr, F, fixed, stroke, margin, sign, coarse, tol=TOL, 
     held_tol = HELD_TOL[len(held)] if held_tol is None else held_tol
     max_held_boxes = MAX_HELD_BOXES if max_held_boxes is None else max_held_boxes
     g = np.linspace(*stroke, CELLS + 1)
-    tables, coarse_tab = {}, coarse_tables(model, tr, F, stroke, coarse)
-
-    def table_of(ks) -> list:
-        """``(tables, index)`` of each pose of ``ks``; the new ones tabled in one evaluation."""
-        new = [k for k in ks if k not in tables]
-        if new:
-            tab = PoseTables(model, tr, F, new, stroke)
-            tables.update({k: (tab, j) for j, k in enumerate(new)})
-        return [tables[k] for k in ks]
+    tiers, coarse_tab = TieredTables(model, tr, F, stroke), coarse_tables(model, tr, F, stroke, coarse)
+    table_of = lambda ks: [(tiers, k) for k in ks]  # noqa: E731  (tabled when a box first reads them)
 
     def box_bound(hb, upper):
         """A held box's proved bound, and the value of the point at its centre (None if not taken)."""
