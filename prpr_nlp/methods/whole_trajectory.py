@@ -125,7 +125,11 @@ IPOPT_MONOTONE = {"ipopt.mu_strategy": "monotone"}
 #: them and 673 to 943 with them (six draws each), the seed's with 11 and 21 held 76 to 130 against
 #: 150 to 614 (three), at the same energies; nothing held and 31 held were a wash (240 to 367
 #: against 280 to 333; 361 to 465 against 363 to 509). docs/whole_trajectory_evidence.md, section 13.
-STAGE2_IPOPT = (("ipopt.max_soc", 0),)
+#: And MUMPS's approximate minimum degree ordering (ICNTL(7) 0; IPOPT's default 7 lets MUMPS choose):
+#: stage 2 factorises its KKT matrix two or three times an iteration (its Hessian is indefinite), and
+#: on the seed's eight an iteration cost 31 to 43 ms instead of 40 to 50 (section 20); stage 1 keeps
+#: the default, as with AMD nothing held's refinement walked to a path 1.3 % above its poses.
+STAGE2_IPOPT = (("ipopt.max_soc", 0), ("ipopt.mumps_pivot_order", 0))
 
 
 def verdict(stats: dict) -> str:
