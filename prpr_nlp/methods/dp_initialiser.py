@@ -84,9 +84,8 @@ def axis_costs(c, sc, ok, F, crosses=None):
     :func:`cross_terms` makes them, when the caller reuses them (two free legs' product does not
     depend on the held one's length: :func:`~prpr_nlp.methods.relaxation.pose_values`).
     """
-    c1, c2, c3 = c  # leading axes, if any, are poses: the same for every argument
-    pairs = {"x23": (c2, c3), "x31": (c3, c1), "x12": (c1, c2)}
-    made = {name: (crosses or {}).get(name) or cross_terms(*ab, F) for name, ab in pairs.items()}
+    c1 = c[0]  # leading axes, if any, are poses: the same for every argument
+    made = {name: (crosses or {}).get(name) or cross_terms(c[a], c[b], F) for name, (a, b) in CROSS_PAIRS.items()}
     (x23, f23), (_, f31), (_, f12) = made["x23"], made["x31"], made["x12"]
     det = np.einsum("...ad,...bcd->...abc", c1, x23)
     t1 = sc[0][..., :, None, None] * f23[..., None, :, :]
@@ -96,6 +95,11 @@ def axis_costs(c, sc, ok, F, crosses=None):
         cost = np.maximum(np.maximum(t1, t2), t3) / np.abs(det)
     ok3 = ok[0][..., :, None, None] & ok[1][..., None, :, None] & ok[2][..., None, None, :]
     return np.where(ok3, cost, np.inf), det
+
+
+#: The numerators of Cramer's rule in :func:`axis_costs`: ``x23 = c2 x c3`` and cyclically, by the legs
+#: (0-based) they cross.
+CROSS_PAIRS = {"x23": (1, 2), "x31": (2, 0), "x12": (0, 1)}
 
 
 def cross_terms(a, b, F):

@@ -22,7 +22,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..model.combinations import free_indices
-from .dp_initialiser import axis_costs, cross_terms, grid, leg_columns
+from .dp_initialiser import CROSS_PAIRS, axis_costs, cross_terms, grid, leg_columns
 
 
 def held_at(fixed, h, free_values) -> list:
@@ -246,7 +246,7 @@ def pose_values(model, tr, F, fixed, stroke, margin: float, coarse: float, h, si
     legs = [(tab, on_grid) if i in free else (at_h, np.array([held.index(i)])) for i in range(3)]
     crosses = None
     if len(held) == 1:  # the two free legs' numerator of Cramer's rule is the same for every h: made once
-        name, (a, b) = {0: ("x23", (1, 2)), 1: ("x31", (2, 0)), 2: ("x12", (0, 1))}[held[0]]
+        name, (a, b) = next((n, ab) for n, ab in CROSS_PAIRS.items() if held[0] not in ab)
         if name not in tab.crosses:
             cols = tab.cols[:, on_grid]  # (N, n_g, row, leg)
             tab.crosses[name] = cross_terms(cols[..., a], cols[..., b], tab.F)
