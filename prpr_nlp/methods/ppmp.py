@@ -210,7 +210,9 @@ def run_ppmp(scenario, case, model, tr, F) -> Solution:
     settings = PPMPSettings.of(scenario)
     solver = CACHE.get(model, case.fixed, scenario)
     keep_sign = case.singularity_guard
-    stats = {"dokr": 3 - len(case.fixed), "combination": fixed_tag(case.fixed), "step2": settings.step2}
+    stats = {"dokr": 3 - len(case.fixed), "combination": fixed_tag(case.fixed), "step2": settings.step2,
+             # the pass compiled to C (prpr_nlp.model.native): the same numbers, about ten times sooner
+             "step2_compiled": bool(getattr(solver, "step", None) is not None and solver.step.is_a("External"))}
     if case.method == "ppmp-initial-pose":
         rho1_0 = initial_pose_start(model, tr, F, scenario, stats)
     elif case.initial == "given":

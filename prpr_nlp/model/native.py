@@ -1,0 +1,155 @@
+"""The model's numeric CasADi functions compiled to C, where a C compiler is at hand.
+
+CasADi evaluates an SX function in its virtual machine, one operation at a time, and an MX
+function (the PPMP's unrolled Newton iterations with their switches) one node at a time.
+The same algorithm generated as C by CasADi's ``CodeGenerator`` and compiled performs the
+same floating-point operations in the same order, so its results are bit for bit the
+virtual machine's (``tests/test_native.py`` compares them): compiling changes the time of
+a run, never its numbers. Seen on the seed spiral: 64 PPMP passes of 801 poses 3.8 s in the
+virtual machine, 0.27 s compiled, identical; the compilation 0.9 s, once per machine (the
+library is cached on disk, keyed by its source, the compiler and the flags).
+
+Only the small per-pose functions are compiled (the pose's statics, a PPMP step, the DP's
+cost), each mapped by CasADi as before: IPOPT's problem functions stay in the virtual
+machine (they span every pose, their C would take long to compile, and MUMPS, not they,
+is where a solve's time goes: docs/whole_trajectory_evidence.md, section 20).
+
+``PRPR_NLP_COMPILE=0`` (or ``off``, ``no``, ``false``) turns compilation off; ``CC`` names the
+compiler (default ``cc``); ``PRPR_NLP_CACHE`` the folder of the compiled libraries (default
+``$XDG_CACHE_HOME/prpr_nlp`` or ``~/.cache/prpr_nlp``, else one in the temporary folder). Without
+a compiler, or if a compilation fails, the function stays as it is: slower, the same numbers.
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import os
+from pathlib import Path
+import shutil
+import subprocess
+import tempfile
+
+import casadi as ca
+
+#: The variable that turns compilation off.
+ENV = "PRPR_NLP_COMPILE"
+#: The compiler's flags. ``-ffp-contract=off``: no fused multiply-adds (where the target has them,
+#: a fused ``a*b+c`` rounds once, the virtual machine's twice); no ``-ffast-math`` (it reorders).
+#: ``-O1``: seen, a PPMP pass 14 times faster than the virtual machine, compiled in 0.9 s.
+FLAGS = ("-O1", "-ffp-contract=off", "-fno-fast-math", "-fPIC", "-shared")
+#: Seconds a compilation may take before the function is left to the virtual machine.
+COMPILE_TIMEOUT_S = 120
+#: Libraries kept in the cache, the most recently used (a sweep over geometries makes eight a
+#: geometry, about 100 kB each): past it the oldest are removed.
+MAX_LIBRARIES = 256
+
+#: What happened in this process: functions compiled (or found compiled) and left as they were.
+counts = {"compiled": 0, "cached": 0, "failed": 0}
+
+
+def enabled() -> bool:
+    """Whether compilation is on (``PRPR_NLP_COMPILE`` unset, or anything but 0/off/no/false)."""
+    return os.environ.get(ENV, "").strip().lower() not in ("0", "off", "no", "false")
+
+
+@functools.cache
+def _compiler(cc: str) -> tuple[str, str] | None:
+    """``(path, version line)`` of the compiler ``cc``, or None if there is none that runs."""
+    path = shutil.which(cc)
+    if path is None:
+        return None
+    try:
+        out = subprocess.run([path, "--version"], capture_output=True, text=True, timeout=30)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return (path, out.stdout.splitlines()[0] if out.returncode == 0 and out.stdout else "") if out.returncode == 0 \
+        else None
+
+
+def cache_dir() -> Path:
+    """The folder of the compiled libraries (made if missing)."""
+    given = os.environ.get("PRPR_NLP_CACHE")
+    if given:
+        base = Path(given)
+    else:
+        xdg = os.environ.get("XDG_CACHE_HOME")
+        base = (Path(xdg) if xdg else Path.home() / ".cache") / "prpr_nlp"
+    try:
+        base.mkdir(parents=True, exist_ok=True)
+        if os.access(base, os.W_OK):
+            return base
+    except OSError:
+        pass
+    base = Path(tempfile.gettempdir()) / f"prpr_nlp-{os.getuid() if hasattr(os, 'getuid') else 'user'}"
+    base.mkdir(exist_ok=True)
+    return base
+
+
+def source(f: ca.Function) -> str:
+    """The C source of ``f`` (CasADi's ``CodeGenerator``, the function and what it calls)."""
+    cg = ca.CodeGenerator(f.name(), {"with_header": False, "verbose": False})
+    cg.add(f)
+    return cg.dump()
+
+
+def library_path(f: ca.Function, code: str, cc: tuple[str, str]) -> Path:
+    """Where ``f``'s library is cached: named by the function and a hash of its source, the compiler
+    and its flags, and CasADi's version (another version may generate other code)."""
+    key = hashlib.sha256("\0".join([code, *cc, *FLAGS, ca.__version__]).encode()).hexdigest()[:20]
+    return cache_dir() / f"{f.name()}-{key}.so"
+
+
+def compiled(f: ca.Function) -> ca.Function:
+    """``f`` compiled to C and loaded (``casadi.external``), the same inputs, outputs and results;
+    ``f`` itself when compilation is off, there is no compiler, or it fails."""
+    if not enabled():
+        return f
+    cc = _compiler(os.environ.get("CC") or "cc")
+    if cc is None:
+        counts["failed"] += 1
+        return f
+    try:
+        code = source(f)
+        lib = library_path(f, code, cc)
+        if lib.exists():
+            try:
+                out = ca.external(f.name(), str(lib))
+                os.utime(lib)  # used: the pruning keeps the most recent
+                counts["cached"] += 1
+                return out
+            except RuntimeError:  # a library that does not load (truncated, another machine's): made again
+                pass
+        _build(code, lib, cc[0])
+        out = ca.external(f.name(), str(lib))
+        counts["compiled"] += 1
+        _prune(lib.parent)
+        return out
+    except (OSError, RuntimeError, subprocess.SubprocessError):
+        counts["failed"] += 1
+        return f
+
+
+def _build(code: str, lib: Path, cc: str) -> None:
+    """Compile ``code`` into ``lib``: in a private temporary folder beside it, then renamed into place,
+    so that another process never loads a half-written library."""
+    with tempfile.TemporaryDirectory(dir=lib.parent, prefix=".build-") as tmp:
+        c_file, so_file = Path(tmp) / "f.c", Path(tmp) / "f.so"
+        c_file.write_text(code)
+        subprocess.run([cc, *FLAGS, str(c_file), "-o", str(so_file), "-lm"], check=True, capture_output=True,
+                       timeout=COMPILE_TIMEOUT_S)
+        os.replace(so_file, lib)
+
+
+def _prune(folder: Path) -> None:
+    """Remove the least recently used libraries past :data:`MAX_LIBRARIES` (another process may be
+    removing them too: whatever is already gone is skipped)."""
+    try:
+        libs = sorted(folder.glob("*.so"), key=lambda p: p.stat().st_mtime, reverse=True)
+    except OSError:
+        return
+    for old in libs[MAX_LIBRARIES:]:
+        try:
+            old.unlink()
+        except OSError:
+            pass

@@ -1,0 +1,129 @@
+"""The per-pose functions compiled to C (prpr_nlp.model.native): the same numbers as CasADi's virtual
+machine, bit for bit, and the virtual machine whenever compiling is off, impossible or fails."""
+
+import shutil
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from conftest import spiral_dict
+from prpr_nlp.io import scenario as S
+from prpr_nlp.methods import ppmp
+from prpr_nlp.methods.ppmp_step import Step2
+from prpr_nlp.model import Model, native
+
+HAS_CC = shutil.which("cc") is not None
+
+
+def _setup(poses=101):
+    d = spiral_dict(poses)
+    d["trajectory"]["beta_end_deg"] = (poses - 1) * 360 / 800
+    sc = S.from_dict(d)
+    tr = sc.build_trajectory()
+    return sc, tr, sc.build_wrench(tr), Model(sc.manipulator.geometry)
+
+
+@pytest.fixture
+def cache(tmp_path, monkeypatch):
+    monkeypatch.setenv("PRPR_NLP_CACHE", str(tmp_path))
+    monkeypatch.delenv(native.ENV, raising=False)
+    return tmp_path
+
+
+@pytest.mark.skipif(not HAS_CC, reason="no C compiler")
+@pytest.mark.parametrize("fixed", [(), ("11",), ("21", "31"), ("11", "21", "31")])
+def test_compiled_step2_is_the_virtual_machines_bit_for_bit(fixed, cache, monkeypatch):
+    sc, tr, F, model = _setup()
+    settings = ppmp.step_settings(sc)
+    fast = Step2(model, fixed, settings)
+    monkeypatch.setenv(native.ENV, "0")
+    slow = Step2(model, fixed, settings)
+    assert fast.step.is_a("External") and not slow.step.is_a("External")
+    starts = ppmp.latin_hypercube(np.random.default_rng(3), 6, 0.01, 0.29)
+    for keep_sign in (False, True):
+        a, b = fast.run(tr, F, starts[0], keep_sign), slow.run(tr, F, starts[0], keep_sign)
+        for x, y in zip(a, b):
+            np.testing.assert_array_equal(x, y)
+        for threads in (1, 2):
+            for x, y in zip(fast.run_many(tr, F, starts, keep_sign, threads), slow.run_many(tr, F, starts, keep_sign)):
+                np.testing.assert_array_equal(x, y)
+
+
+def _tiny(name):
+    """A function no test loaded before in this process (a library once loaded stays loaded by its path)."""
+    x = ca.SX.sym("x", 2)
+    return ca.Function(name, [x], [ca.sin(x) * x[0] + 1 / 3])
+
+
+@pytest.mark.skipif(not HAS_CC, reason="no C compiler")
+def test_library_is_made_once_then_found(cache):
+    _, _, _, model = _setup(41)
+    before = dict(native.counts)
+    f = native.compiled(model.pose)
+    assert native.counts["compiled"] == before["compiled"] + 1
+    assert len(list(cache.glob("pose-*.so"))) == 1 and not list(cache.glob(".build-*"))  # no temporary left
+    assert native.compiled(model.pose).is_a("External")
+    assert native.counts["cached"] == before["cached"] + 1
+    x = [np.array([0.0, 0.01]), 0.3, np.array([0.1, 0.2, 0.15]), np.array([10.0, -5.0, 1.0])]
+    for a, b in zip(f(*x), model.pose(*x)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
+@pytest.mark.skipif(not HAS_CC, reason="no C compiler")
+def test_a_broken_library_in_the_cache_is_made_again(cache):
+    f = _tiny("tiny_broken")
+    lib = native.library_path(f, native.source(f), native._compiler("cc"))
+    lib.write_bytes(b"not a library")  # truncated, or another machine's
+    compiled_before = native.counts["compiled"]
+    g = native.compiled(f)
+    assert g.is_a("External") and native.counts["compiled"] == compiled_before + 1
+    assert lib.read_bytes() != b"not a library"
+    np.testing.assert_array_equal(np.asarray(g([0.5, 2.0])), np.asarray(f([0.5, 2.0])))
+
+
+def test_off_or_without_a_compiler_the_function_is_left_as_it_is(cache, monkeypatch):
+    _, _, _, model = _setup(41)
+    monkeypatch.setenv(native.ENV, "off")
+    assert native.compiled(model.pose) is model.pose
+    monkeypatch.delenv(native.ENV)
+    monkeypatch.setenv("CC", str(cache / "no-such-compiler"))
+    failed = native.counts["failed"]
+    assert native.compiled(model.pose) is model.pose
+    assert native.counts["failed"] == failed + 1 and not list(cache.glob("*.so"))
+
+
+@pytest.mark.skipif(not HAS_CC, reason="no C compiler")
+def test_a_compiler_that_fails_leaves_the_function_and_the_cache_clean(cache, monkeypatch):
+    _, _, _, model = _setup(41)
+    fake = cache.parent / "fake-cc"
+    fake.write_text('#!/bin/sh\n[ "$1" = --version ] && echo fake-cc 1.0 && exit 0\necho broken >&2; exit 1\n')
+    fake.chmod(0o755)
+    monkeypatch.setenv("CC", str(fake))  # answers --version, fails every compilation
+    failed = native.counts["failed"]
+    assert native.compiled(model.pose) is model.pose
+    assert native.counts["failed"] == failed + 1
+    assert not list(cache.iterdir())  # its temporary folder removed
+
+
+@pytest.mark.skipif(not HAS_CC, reason="no C compiler")
+def test_cache_that_is_a_file_falls_back_to_a_temporary_folder(tmp_path, monkeypatch):
+    blocker = tmp_path / "cache"
+    blocker.write_text("a file where the folder should be")
+    monkeypatch.setenv("PRPR_NLP_CACHE", str(blocker))
+    monkeypatch.delenv(native.ENV, raising=False)
+    assert native.cache_dir() != blocker
+    _, _, _, model = _setup(41)
+    assert native.compiled(model.pose).is_a("External")
+    assert blocker.read_text() == "a file where the folder should be"
+
+
+def test_prune_keeps_the_most_recent(tmp_path, monkeypatch):
+    monkeypatch.setattr(native, "MAX_LIBRARIES", 2)
+    import os
+    for i in range(4):
+        p = tmp_path / f"f{i}.so"
+        p.write_bytes(b"x")
+        os.utime(p, (1000 + i, 1000 + i))
+    native._prune(tmp_path)
+    assert sorted(p.name for p in tmp_path.glob("*.so")) == ["f2.so", "f3.so"]
