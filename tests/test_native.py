@@ -33,13 +33,11 @@ def cache(tmp_path, monkeypatch):
 
 @pytest.mark.skipif(not HAS_CC, reason="no C compiler")
 @pytest.mark.parametrize("fixed", [(), ("11",), ("21", "31"), ("11", "21", "31")])
-def test_compiled_step2_is_the_virtual_machines_bit_for_bit(fixed, cache, monkeypatch):
+def test_compiled_step2_is_the_virtual_machines_bit_for_bit(fixed, cache):
     sc, tr, F, model = _setup()
     settings = ppmp.step_settings(sc)
-    fast = Step2(model, fixed, settings)
-    monkeypatch.setenv(native.ENV, "0")
-    slow = Step2(model, fixed, settings)
-    assert fast.step.is_a("External") and not slow.step.is_a("External")
+    fast, slow = Step2(model, fixed, settings), Step2(model, fixed, settings)
+    assert fast.compile() and not slow.step.is_a("External")
     starts = ppmp.latin_hypercube(np.random.default_rng(3), 6, 0.01, 0.29)
     for keep_sign in (False, True):
         a, b = fast.run(tr, F, starts[0], keep_sign), slow.run(tr, F, starts[0], keep_sign)
@@ -127,3 +125,17 @@ def test_prune_keeps_the_most_recent(tmp_path, monkeypatch):
         os.utime(p, (1000 + i, 1000 + i))
     native._prune(tmp_path)
     assert sorted(p.name for p in tmp_path.glob("*.so")) == ["f2.so", "f3.so"]
+
+
+@pytest.mark.skipif(not HAS_CC, reason="no C compiler")
+def test_step2_compiles_only_once_its_passes_cover_enough_poses(cache, monkeypatch):
+    from prpr_nlp.methods import ppmp_step
+    sc, tr, F, model = _setup(41)
+    monkeypatch.setattr(ppmp_step, "COMPILE_AFTER_POSES", 100)
+    s = Step2(model, ("11",), ppmp.step_settings(sc))
+    first = s.run(tr, F, (0.2, 0.2, 0.2))
+    assert not s.step.is_a("External")  # 41 poses
+    s.run_many(tr, F, [(0.2, 0.2, 0.2), (0.1, 0.2, 0.25)])  # 123 in all: compiled now, and used
+    assert s.step.is_a("External")
+    for x, y in zip(first, s.run(tr, F, (0.2, 0.2, 0.2))):
+        np.testing.assert_array_equal(x, y)

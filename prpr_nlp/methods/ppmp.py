@@ -210,9 +210,7 @@ def run_ppmp(scenario, case, model, tr, F) -> Solution:
     settings = PPMPSettings.of(scenario)
     solver = CACHE.get(model, case.fixed, scenario)
     keep_sign = case.singularity_guard
-    stats = {"dokr": 3 - len(case.fixed), "combination": fixed_tag(case.fixed), "step2": settings.step2,
-             # the pass compiled to C (prpr_nlp.model.native): the same numbers, about ten times sooner
-             "step2_compiled": bool(getattr(solver, "step", None) is not None and solver.step.is_a("External"))}
+    stats = {"dokr": 3 - len(case.fixed), "combination": fixed_tag(case.fixed), "step2": settings.step2}
     if case.method == "ppmp-initial-pose":
         rho1_0 = initial_pose_start(model, tr, F, scenario, stats)
     elif case.initial == "given":
@@ -220,6 +218,8 @@ def run_ppmp(scenario, case, model, tr, F) -> Solution:
     else:
         rho1_0 = step1_initial(solver, model, tr, F, scenario, case, keep_sign, stats)
     sol = pass_solution(solver, model, tr, F, rho1_0, keep_sign, stats)
+    # the pass compiled to C by now (prpr_nlp.model.native, once step 1's passes pay for it): the same numbers
+    stats["step2_compiled"] = bool(getattr(solver, "step", None) is not None and solver.step.is_a("External"))
     return guard_checked(sol, model, tr, F, settings.step.guard_margin) if keep_sign else sol
 
 

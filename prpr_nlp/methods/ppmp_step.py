@@ -223,6 +223,12 @@ def _iterations(guarded: ca.Function, n: int, count: int) -> ca.Function:
     return ca.Function("newton_iterations", ins, state)
 
 
+#: Poses a :class:`Step2` runs in CasADi's virtual machine before it compiles its step (about 2.5 s of
+#: passes; the seed's step 1, 70 passes of 801 poses at once, compiles at its first call; a test's
+#: few passes of 41 poses, each of another geometry, never makes a library).
+COMPILE_AFTER_POSES = 20_000
+
+
 class Step2:
     """The pose problem of one DOKR combination, and the pass over a trajectory.
 
@@ -233,9 +239,27 @@ class Step2:
     def __init__(self, model: Model, fixed, settings: StepSettings):
         self.model, self.fixed, self.settings = model, tuple(fixed), settings
         self.free = free_indices(fixed)
-        # compiled to C where a compiler is at hand: the same numbers, a pass 10 times faster
-        self.step = compiled(self._build_step())
+        self.step = self._build_step()
         self._passes: dict[int, ca.Function] = {}
+        self._poses_run, self._compile_tried = 0, False
+
+    def compile(self) -> bool:
+        """Compile :attr:`step` to C (:func:`~prpr_nlp.model.native.compiled`; the same numbers, a pass
+        about ten times faster) if not tried yet; whether it is compiled."""
+        if not self._compile_tried:
+            self._compile_tried = True
+            step = compiled(self.step)
+            if step is not self.step:
+                self.step = step
+                self._passes.clear()
+        return self.step.is_a("External")
+
+    def _count(self, poses: int) -> None:
+        """Compile once the passes of this solver have covered :data:`COMPILE_AFTER_POSES` poses:
+        a compilation (about a second, once per machine) pays for itself only on many passes."""
+        self._poses_run += poses
+        if self._poses_run >= COMPILE_AFTER_POSES:
+            self.compile()
 
     def _build_step(self) -> ca.Function:
         s, model, free = self.settings, self.model, self.free
@@ -298,6 +322,7 @@ class Step2:
         """
         starts = np.atleast_2d(np.asarray(starts, float))
         m, N = starts.shape[0], tr.n_poses
+        self._count(m * N)
         ev0 = self.model.evaluate(np.repeat(tr.P[:1], m, 0), np.repeat(tr.phi[:1], m), starts,
                                   np.repeat(F[:1], m, 0))
         sgn = np.sign(ev0["det_J2"]) if keep_sign else np.zeros(m)
@@ -326,6 +351,7 @@ class Step2:
         ev0 = self.model.evaluate(tr.P[:1], tr.phi[:1], rho1_0[None], F[:1])
         sgn = float(np.sign(ev0["det_J2"][0])) if keep_sign else 0.0
         N = tr.n_poses
+        self._count(N)
         state0 = np.concatenate([rho1_0, ev0["rho2"][0]])
         out = self.pass_function(N)(state0, tr.P[1:N].T, tr.phi[None, 1:N], F[1:N].T, tr.dt[None, :N - 1],
                                     sgn)
