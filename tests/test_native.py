@@ -69,15 +69,39 @@ def test_library_is_made_once_then_found(cache):
 
 
 @pytest.mark.skipif(not HAS_CC, reason="no C compiler")
-def test_a_broken_library_in_the_cache_is_made_again(cache):
-    f = _tiny("tiny_broken")
-    lib = native.library_path(f, native.source(f), native._compiler("cc"))
-    lib.write_bytes(b"not a library")  # truncated, or another machine's
+@pytest.mark.parametrize("damage", ["garbage", "truncated", "swapped", "no record", "record of another key"])
+def test_a_damaged_library_in_the_cache_is_made_again_never_loaded(cache, damage):
+    f, other = _tiny(f"tiny_{damage.replace(' ', '_')}"), _tiny("tiny_other")
+    cc = native._compiler("cc")
+    lib, lib_other = (native.library_path(g, native.source(g), cc) for g in (f, other))
+    native.compiled(f), native.compiled(other)
+    rec = lib.with_suffix(".sha256")
+    if damage == "garbage":
+        lib.write_bytes(b"not a library")
+    elif damage == "truncated":  # loading this one would die of SIGBUS
+        lib.write_bytes(lib.read_bytes()[:3000])
+    elif damage == "swapped":  # another function's library and record under this name
+        lib.write_bytes(lib_other.read_bytes())
+        rec.write_text(lib_other.with_suffix(".sha256").read_text())
+    elif damage == "no record":
+        rec.unlink()
+    else:
+        rec.write_text(lib_other.with_suffix(".sha256").read_text())
     compiled_before = native.counts["compiled"]
     g = native.compiled(f)
     assert g.is_a("External") and native.counts["compiled"] == compiled_before + 1
-    assert lib.read_bytes() != b"not a library"
     np.testing.assert_array_equal(np.asarray(g([0.5, 2.0])), np.asarray(f([0.5, 2.0])))
+    assert native._cached_bytes(lib) is not None  # whole again, with its record
+
+
+@pytest.mark.skipif(not HAS_CC, reason="no C compiler")
+def test_a_loaded_library_does_not_depend_on_the_cache_file(cache):
+    f = _tiny("tiny_private")
+    g = native.compiled(f)
+    lib = native.library_path(f, native.source(f), native._compiler("cc"))
+    lib.write_bytes(b"")  # truncated in place while the process runs
+    np.testing.assert_array_equal(np.asarray(g.map(4, "thread", 2)(np.ones((2, 4)))),
+                                  np.asarray(f.map(4)(np.ones((2, 4)))))
 
 
 def test_off_or_without_a_compiler_the_function_is_left_as_it_is(cache, monkeypatch):
@@ -110,6 +134,7 @@ def test_cache_that_is_a_file_falls_back_to_a_temporary_folder(tmp_path, monkeyp
     blocker.write_text("a file where the folder should be")
     monkeypatch.setenv("PRPR_NLP_CACHE", str(blocker))
     monkeypatch.delenv(native.ENV, raising=False)
+    monkeypatch.setattr(native.tempfile, "tempdir", str(tmp_path))  # the fallback, inside the test's folder
     assert native.cache_dir() != blocker
     _, _, _, model = _setup(41)
     assert native.compiled(model.pose).is_a("External")
@@ -122,9 +147,10 @@ def test_prune_keeps_the_most_recent(tmp_path, monkeypatch):
     for i in range(4):
         p = tmp_path / f"f{i}.so"
         p.write_bytes(b"x")
+        p.with_suffix(".sha256").write_text("k h")
         os.utime(p, (1000 + i, 1000 + i))
     native._prune(tmp_path)
-    assert sorted(p.name for p in tmp_path.glob("*.so")) == ["f2.so", "f3.so"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["f2.sha256", "f2.so", "f3.sha256", "f3.so"]
 
 
 @pytest.mark.skipif(not HAS_CC, reason="no C compiler")

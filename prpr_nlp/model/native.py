@@ -6,11 +6,13 @@ The same algorithm generated as C by CasADi's ``CodeGenerator`` and compiled per
 same floating-point operations in the same order, so its results are bit for bit the
 virtual machine's (``tests/test_native.py`` compares them): compiling changes the time of
 a run, never its numbers. Seen on the seed spiral: 64 PPMP passes of 801 poses 3.8 s in the
-virtual machine, 0.27 s compiled, identical; the compilation 0.9 s, once per machine (the
-library is cached on disk, keyed by its source, the compiler and the flags).
+virtual machine, 0.27 s compiled, identical; the compilation 0.9 s, once per machine: the
+library is cached on disk, keyed by its source, the compiler and the flags, with a record of
+its key and its own hash that is checked before every use (a library truncated, swapped for
+another or half written is made again, never loaded), and each process loads a private copy.
 
-Only the small per-pose functions are compiled (the pose's statics, a PPMP step, the DP's
-cost), each mapped by CasADi as before: IPOPT's problem functions stay in the virtual
+Only a small per-pose function is compiled (a PPMP step; ``compiled`` takes any), mapped by
+CasADi as before: IPOPT's problem functions stay in the virtual
 machine (they span every pose, their C would take long to compile, and MUMPS, not they,
 is where a solve's time goes: docs/whole_trajectory_evidence.md, section 20).
 
@@ -95,9 +97,38 @@ def source(f: ca.Function) -> str:
 
 def library_path(f: ca.Function, code: str, cc: tuple[str, str]) -> Path:
     """Where ``f``'s library is cached: named by the function and a hash of its source, the compiler
-    and its flags, and CasADi's version (another version may generate other code)."""
+    and its flags, and CasADi's version (another version may generate other code). Beside it, its
+    record (``.sha256``: the key and the library's own hash), written after it."""
     key = hashlib.sha256("\0".join([code, *cc, *FLAGS, ca.__version__]).encode()).hexdigest()[:20]
     return cache_dir() / f"{f.name()}-{key}.so"
+
+
+def _record(lib: Path) -> Path:
+    return lib.with_suffix(".sha256")
+
+
+def _cached_bytes(lib: Path) -> bytes | None:
+    """The cached library's bytes if its record names this key and their hash: else None (missing,
+    truncated, another key's, half written), and the caller makes it again."""
+    try:
+        key, digest = _record(lib).read_text().split()
+        data = lib.read_bytes()
+    except (OSError, ValueError):
+        return None
+    ok = key == lib.stem.rsplit("-", 1)[-1] and hashlib.sha256(data).hexdigest() == digest
+    return data if ok else None
+
+
+def _load(name: str, data: bytes) -> ca.Function:
+    """Load a library from a private copy of its bytes, removed once loaded (the mapping stays): the
+    process never maps the shared cache's file, which another process may replace or a user truncate."""
+    fd, path = tempfile.mkstemp(prefix=f"prpr_nlp-{name}-", suffix=".so")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+        return ca.external(name, path)
+    finally:
+        os.unlink(path)
 
 
 def compiled(f: ca.Function) -> ca.Function:
@@ -112,33 +143,34 @@ def compiled(f: ca.Function) -> ca.Function:
     try:
         code = source(f)
         lib = library_path(f, code, cc)
-        if lib.exists():
-            try:
-                out = ca.external(f.name(), str(lib))
-                os.utime(lib)  # used: the pruning keeps the most recent
-                counts["cached"] += 1
-                return out
-            except RuntimeError:  # a library that does not load (truncated, another machine's): made again
-                pass
-        _build(code, lib, cc[0])
-        out = ca.external(f.name(), str(lib))
-        counts["compiled"] += 1
-        _prune(lib.parent)
-        return out
+        data = _cached_bytes(lib)
+        if data is not None:
+            os.utime(lib)  # used: the pruning keeps the most recent
+            counts["cached"] += 1
+        else:
+            data = _build(code, lib, cc[0])
+            counts["compiled"] += 1
+            _prune(lib.parent)
+        return _load(f.name(), data)
     except (OSError, RuntimeError, subprocess.SubprocessError):
         counts["failed"] += 1
         return f
 
 
-def _build(code: str, lib: Path, cc: str) -> None:
-    """Compile ``code`` into ``lib``: in a private temporary folder beside it, then renamed into place,
-    so that another process never loads a half-written library."""
+def _build(code: str, lib: Path, cc: str) -> bytes:
+    """Compile ``code`` into ``lib`` and its record, returning the library's bytes: in a private
+    temporary folder beside them, then each renamed into place (the library first: a reader that
+    finds the record finds its library whole)."""
     with tempfile.TemporaryDirectory(dir=lib.parent, prefix=".build-") as tmp:
-        c_file, so_file = Path(tmp) / "f.c", Path(tmp) / "f.so"
+        c_file, so_file, rec = Path(tmp) / "f.c", Path(tmp) / "f.so", Path(tmp) / "f.sha256"
         c_file.write_text(code)
         subprocess.run([cc, *FLAGS, str(c_file), "-o", str(so_file), "-lm"], check=True, capture_output=True,
                        timeout=COMPILE_TIMEOUT_S)
+        data = so_file.read_bytes()
+        rec.write_text(f"{lib.stem.rsplit('-', 1)[-1]} {hashlib.sha256(data).hexdigest()}\n")
         os.replace(so_file, lib)
+        os.replace(rec, _record(lib))
+    return data
 
 
 def _prune(folder: Path) -> None:
@@ -149,7 +181,8 @@ def _prune(folder: Path) -> None:
     except OSError:
         return
     for old in libs[MAX_LIBRARIES:]:
-        try:
-            old.unlink()
-        except OSError:
-            pass
+        for path in (old, _record(old)):
+            try:
+                path.unlink()
+            except OSError:
+                pass
