@@ -15,7 +15,7 @@ import math
 
 import numpy as np
 
-from ..model import Model, Trajectory
+from ..model import Model, Trajectory, held_indices
 from .feasibility import feasibility_violation
 from .metrics import CSV_COLUMNS, energy, max_force, max_force_between_steps, pose_table, singularity_crossings
 
@@ -240,6 +240,14 @@ def _non_finite_reason(steps: dict, k: int) -> str:
     return f"{', '.join(bad)} not finite at pose {k}"
 
 
+def case_constraints(case) -> dict:
+    """What a case fixes besides the limits, as :func:`feasibility_violation`'s ``held`` and ``start``:
+    its held base actuators, and a given initial configuration (``initial: given``, as ``evaluate`` and
+    the printed starts have it)."""
+    given = case.initial_rho1_m if case.initial == "given" else None
+    return {"held": held_indices(case.fixed), "start": None if given is None else [float(x) for x in given]}
+
+
 def build_case_result(case, model: Model, tr: Trajectory, F: np.ndarray, sol: Solution, scenario,
                       wall_s: float) -> CaseResult:
     """Evaluate a method's solution through the model and check it."""
@@ -260,7 +268,7 @@ def build_case_result(case, model: Model, tr: Trajectory, F: np.ndarray, sol: So
     if n and not status.startswith(("infeasible", "non-finite")):
         # every kept solution is checked, also one kept at the end of a budget
         bad = feasibility_violation(steps, tr, scenario.manipulator.stroke_m, scenario.manipulator.max_speed_m_s,
-                                    model.manipulator)
+                                    model.manipulator, **case_constraints(case))
         if bad is not None and status == "ok":
             status, message = f"infeasible at pose {bad[0]}", bad[1]
         elif bad is not None:

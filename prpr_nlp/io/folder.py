@@ -12,7 +12,8 @@ import re
 
 import numpy as np
 
-from ..evaluation.case_result import INTERRUPTED, SUMMARY_FIELDS, CaseResult
+from ..evaluation.case_result import INTERRUPTED, SUMMARY_FIELDS, CaseResult, case_constraints
+from ..evaluation.feasibility import feasibility_violation
 from ..evaluation.metrics import (
     CSV_COLUMNS,
     energy,
@@ -203,6 +204,10 @@ def verified_case(out: Path, entry: dict, scenario, tr, F, models: dict, solved=
     if spec.method in CANONICAL_FRAME:  # its CSV holds the rounded inputs it solved (model/frame.py)
         tr, F = solved if solved is not None else solved_inputs(scenario.manipulator.geometry, tr, F)[3:]
     rho1 = np.column_stack([steps["rho11_m"], steps["rho21_m"], steps["rho31_m"]])
+    man = scenario.manipulator
+    if entry["status"] == "ok" and n and feasibility_violation(steps, tr, man.stroke_m, man.max_speed_m_s,
+                                                               spec.manipulator, **case_constraints(spec)):
+        return None  # an ok that breaks a limit, moves a held actuator or leaves its given start
     with np.errstate(all="ignore"):
         again = pose_table(model, tr, F, rho1)
         for c in CSV_COLUMNS:
