@@ -16,16 +16,35 @@ Importing the package changes no environment variable and no matplotlib backend.
 
 __version__ = "0.2.0"
 
-from . import sweep  # noqa: E402, F401  (prpr_nlp.sweep(...) runs a sweep; Dask is imported only then)
-from .api import RunInterrupted, configs_dir, load_results, load_scenario, run, solve  # noqa: E402
-from .evaluation import CaseResult, RunResult, Status  # noqa: E402
-from .exceptions import PrprError, ResultsError, ScenarioError  # noqa: E402
-from .io.scenario import CaseSpec, Scenario  # noqa: E402
-from .methods.registry import METHODS  # noqa: E402
-from .model import Geometry, Model  # noqa: E402
+# The names are loaded on first use (PEP 562): ``import prpr_nlp`` itself imports no CasADi, numpy or
+# matplotlib, so that ``python -m prpr_nlp`` (which imports this package first) has its signal handlers
+# in place within milliseconds: a Ctrl-C while CasADi loads is exit 130, not a traceback (__main__.py).
+_LAZY = {
+    "RunInterrupted": ".api", "configs_dir": ".api", "load_results": ".api", "load_scenario": ".api",
+    "run": ".api", "solve": ".api", "CaseResult": ".evaluation", "RunResult": ".evaluation",
+    "Status": ".evaluation", "PrprError": ".exceptions", "ResultsError": ".exceptions",
+    "ScenarioError": ".exceptions", "CaseSpec": ".io.scenario", "Scenario": ".io.scenario",
+    "METHODS": ".methods.registry", "Geometry": ".model", "Model": ".model",
+}
 
 __all__ = [
     "CaseResult", "CaseSpec", "Geometry", "METHODS", "Model", "PrprError", "ResultsError", "RunInterrupted",
     "RunResult", "Scenario", "ScenarioError", "Status", "__version__", "configs_dir", "load_results",
-    "load_scenario", "run", "solve",
+    "load_scenario", "run", "solve", "sweep",
 ]
+
+
+def __getattr__(name):
+    import importlib
+
+    if name == "sweep":  # prpr_nlp.sweep(...) runs a sweep; the package is callable (Dask is imported only then)
+        return importlib.import_module(".sweep", __name__)
+    if name not in _LAZY:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(_LAZY[name], __name__), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(__all__))

@@ -127,6 +127,7 @@ def solve(scenario: Scenario, method: str, fixed=(), *, case: str | None = None,
     >>> round(res.max_force_N, 1), round(res.energy_J, 1)
     (387.3, 197.9)
     """
+    _check_scenario(scenario, "solve")
     if case is not None:
         spec = scenario.case(case)
     else:
@@ -144,6 +145,13 @@ def solve(scenario: Scenario, method: str, fixed=(), *, case: str | None = None,
     tr = scenario.build_trajectory()
     with interrupt.handling_signals():
         return run_case(scenario, spec, tr, scenario.build_wrench(tr))
+
+
+def _check_scenario(scenario, where: str) -> None:
+    """A ``TypeError`` unless ``scenario`` is a :class:`Scenario` (a path or a mapping is loaded first)."""
+    if not isinstance(scenario, Scenario):
+        raise TypeError(f"{where}: scenario must be a Scenario, from prpr_nlp.load_scenario(path or dict), "
+                        f"got {type(scenario).__name__} {str(scenario)[:80]!r}")
 
 
 def _select(scenario: Scenario, methods) -> list:
@@ -221,9 +229,14 @@ def run(scenario: Scenario, out=None, methods=None, jobs: int = 1, progress=None
     RunInterrupted
         Ctrl-C or SIGTERM; ``.result`` holds the finished cases (also in ``out``).
     """
+    _check_scenario(scenario, "run")
     cases = _select(scenario, methods)
-    if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
+    if isinstance(jobs, bool) or not isinstance(jobs, int):
+        raise ScenarioError("jobs", "must be an integer", jobs)
+    if jobs < 1:
         raise ScenarioError("jobs", "must be at least 1", jobs)
+    if progress is not None and not callable(progress):  # else it fails after the first case, the folder written
+        raise TypeError(f"run: progress must be callable (or None), got {type(progress).__name__} {progress!r:.80}")
     option = "resume" if resume else "out"
     if resume and force:
         raise ScenarioError("force", "does not go with resume (it would clear what the resume keeps)", True)

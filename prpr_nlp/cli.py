@@ -143,6 +143,9 @@ def _plot(out, fmt, cases, poses, quiet) -> None:
                 raise
             lock = None  # a folder we may read but not write: plot_results says so below
     try:
+        figures = Path(out) / "figures"
+        if figures.is_symlink() or (figures.exists() and not figures.is_dir()):  # as run --out refuses it
+            raise ScenarioError("results", "figures in the folder is not a folder", str(out))
         _draw(out, fmt, cases, poses, quiet)
     finally:
         if lock is not None:

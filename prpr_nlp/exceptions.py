@@ -19,6 +19,7 @@ class ScenarioError(PrprError, ValueError):
     line that names the dotted path of the offending key and the bad value (cut short)."""
 
     def __init__(self, path: str, problem: str, value=None, *, show_value: bool = True):
+        path = str(path)  # a YAML key may be a number, a boolean or null (``1: foo``)
         self.path, self.problem, self.value = path, problem, value
         text = f"{path}: {problem}"
         if show_value:

@@ -825,3 +825,46 @@ def test_a_signal_while_a_worker_is_spawned_is_a_clean_interruption(tmp_path, si
     p = run_cli("run", scenario, "--resume", out, "--quiet")
     assert p.returncode == 0, p.stderr
     assert "interrupted" not in [c["status"] for c in assert_folder_matches_summary(out)["cases"]]
+
+
+# --- the hostile review of 2026-12-22 ---------------------------------------------------
+
+@pytest.mark.parametrize("delay", [0.2, 0.35, 0.5])
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_while_the_command_starts_is_130_without_a_traceback(tmp_path, delay, sig):
+    """While numpy and CasADi load, before the command's own handlers (__main__.py): it was a KeyboardInterrupt
+    traceback (SIGINT) or death by the signal (SIGTERM, 143). (Within Python's own start, the first 50 ms or so
+    here, before any of the package runs, the signal's default action stands.)"""
+    scenario = write_yaml(tmp_path / "s.yaml", spiral_dict(41, cases=EVALUATE))
+    code, err = _signal_after(["run", scenario, "--out", tmp_path / "out"], delay, sig)
+    assert code in (130, 0), (code, err)  # 0: the run finished first (a slow signal on a fast machine)
+    assert "Traceback" not in err, err
+
+
+def test_summary_nested_too_deeply_is_one_line(tmp_path):
+    scenario, out = _evaluate_run(tmp_path)
+    (out / "summary.json").write_text("[" * 100_000)
+    for args in (["plot", out], ["run", scenario, "--resume", out], ["run", scenario, "--out", out]):
+        assert "summary.json" in _one_line(run_cli(*args)), args
+    with pytest.raises(prpr_nlp.ResultsError):
+        prpr_nlp.load_results(out)
+
+
+@pytest.mark.parametrize("key", ["1", "~", "true"])
+def test_a_top_level_key_that_is_not_a_string_is_one_line(tmp_path, key):
+    d = spiral_dict(41, cases=EVALUATE)
+    f = tmp_path / "s.yaml"
+    import yaml
+
+    f.write_text(f"{key}: foo\n" + yaml.safe_dump(d))
+    line = _one_line(run_cli("run", f, "--out", tmp_path / "out"))
+    assert "unknown section" in line and not (tmp_path / "out").exists(), line
+
+
+def test_plot_refuses_a_figures_folder_that_is_a_link(tmp_path):
+    _, out = _evaluate_run(tmp_path)
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    (out / "figures").symlink_to(elsewhere)
+    assert "figures in the folder is not a folder" in _one_line(run_cli("plot", out))
+    assert not list(elsewhere.iterdir())

@@ -44,7 +44,10 @@ _NUMBER_FIELDS = ("max_force_N", "energy_J", "max_force_between_steps_N")
 def read_json(f: Path):
     if f.stat().st_size > MAX_SUMMARY_BYTES:
         raise ValueError(f"larger than {MAX_SUMMARY_BYTES} bytes")
-    return json.loads(f.read_bytes().decode("utf-8"))
+    try:
+        return json.loads(f.read_bytes().decode("utf-8"))
+    except RecursionError:  # nested deeper than the parser's stack (seen: 100,000 '[')
+        raise ValueError("nested too deeply to be a results summary") from None
 
 
 def entry_problem(entry) -> str | None:
