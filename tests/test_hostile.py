@@ -868,3 +868,21 @@ def test_plot_refuses_a_figures_folder_that_is_a_link(tmp_path):
     (out / "figures").symlink_to(elsewhere)
     assert "figures in the folder is not a folder" in _one_line(run_cli("plot", out))
     assert not list(elsewhere.iterdir())
+
+
+@pytest.mark.parametrize("text,value", [(".", "."), ("-.", "-."), (".5", 0.5), ("-.5e-1", -0.05), ("1.", 1.0),
+                                        ("5e-3", 0.005), (".inf", float("inf"))])
+def test_yaml_floats_need_a_digit(text, value):
+    """A bare ``.`` is a string (it was resolved as a float, and loading failed without naming the key)."""
+    import yaml
+
+    from prpr_nlp.io.yaml_file import _Loader
+
+    assert yaml.load(f"v: {text}", Loader=_Loader)["v"] == value
+
+
+def test_a_bare_dot_names_its_key(tmp_path):
+    d = spiral_dict(41, cases=EVALUATE)
+    d["trajectory"]["kind"] = "."
+    assert _one_line(run_cli("run", write_yaml(tmp_path / "s.yaml", d), "--out", tmp_path / "o")).startswith(
+        "error: trajectory.kind: must be one of")

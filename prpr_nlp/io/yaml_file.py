@@ -18,9 +18,10 @@ MAX_SCENARIO_BYTES = 1024 * 1024
 MAX_YAML_NODES = 100_000
 
 # YAML 1.2 floats: 5e-3 and 1E6 are numbers (YAML 1.1, PyYAML's default, needs a dot).
-_FLOAT_12 = re.compile(r"""^(?:[-+]?(?:[0-9][0-9_]*)?\.[0-9_]*(?:[eE][-+]?[0-9]+)?
+# A digit is needed on one side of the dot: a bare ``.`` (or ``-.``) is a string, as in YAML 1.2 (it was
+# resolved as a float and failed: ``name: .`` gave "could not convert string to float").
+_FLOAT_12 = re.compile(r"""^(?:[-+]?(?:[0-9][0-9_]*\.[0-9_]*|\.[0-9][0-9_]*)(?:[eE][-+]?[0-9]+)?
     |[-+]?[0-9][0-9_]*[eE][-+]?[0-9]+
-    |\.[0-9_]+(?:[eE][-+][0-9]+)?
     |[-+]?\.(?:inf|Inf|INF)
     |\.(?:nan|NaN|NAN))$""", re.X)
 
