@@ -170,3 +170,12 @@ def test_the_seed_defaults_have_one_source():
             assert v == keys[k][1], f"{section}.{k}: spiral.yaml says {v!r}, the schema's default is {keys[k][1]!r}"
     default = prpr_nlp.load_scenario({"cases": [{"method": "evaluate", "manipulator": "3-RPR"}]}).to_dict()
     assert differences_from_seed(default) == [] and set(SEED_CASE_STUDY) <= set(default)
+
+
+def test_numpy_scalars_are_numbers_but_numpy_booleans_are_not():
+    import numpy as np
+
+    sc = prpr_nlp.load_scenario(SPIRAL, trajectory={"poses": np.int64(41), "speed_m_s": np.float64(0.005)})
+    assert sc.to_dict()["trajectory"]["poses"] == 41 and type(sc.to_dict()["trajectory"]["poses"]) is int
+    with pytest.raises(prpr_nlp.ScenarioError, match="trajectory.poses: must be a number"):
+        prpr_nlp.load_scenario(SPIRAL, trajectory={"poses": np.bool_(True)})

@@ -11,6 +11,8 @@ from __future__ import annotations
 import math
 from typing import Any, Callable
 
+import numpy as np
+
 from ..exceptions import ScenarioError
 from ..methods.registry import METHODS
 from ..model import MANIPULATORS, PRPR
@@ -19,6 +21,8 @@ from ..model import MANIPULATORS, PRPR
 
 def number(positive=False, nonneg=False, lo=None, hi=None, integer=False):
     def check(path, v):
+        if isinstance(v, (np.integer, np.floating)):  # numpy's scalars, from a user's script: as Python's
+            v = v.item()
         if isinstance(v, bool) or not isinstance(v, (int, float)):
             raise ScenarioError(path, "must be a number", v)
         if isinstance(v, int) and abs(v) > 1.7976931348623157e308:  # beyond the largest float
