@@ -886,3 +886,11 @@ def test_a_bare_dot_names_its_key(tmp_path):
     d["trajectory"]["kind"] = "."
     assert _one_line(run_cli("run", write_yaml(tmp_path / "s.yaml", d), "--out", tmp_path / "o")).startswith(
         "error: trajectory.kind: must be one of")
+
+
+def test_a_speed_too_small_for_finite_times_names_the_speed(tmp_path):
+    d = spiral_dict(41, cases=EVALUATE)
+    d["trajectory"]["speed_m_s"] = 1e-320  # positive, but the duration overflows
+    line = _one_line(run_cli("run", write_yaml(tmp_path / "s.yaml", d), "--out", tmp_path / "o"))
+    assert line == "error: trajectory.speed_m_s: is too small: the trajectory's times are not finite, got 1e-320"
+    assert not (tmp_path / "o").exists()
