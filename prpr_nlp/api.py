@@ -7,6 +7,7 @@ prpr_nlp run`` only adds argument parsing, progress lines, signals and exit code
 from __future__ import annotations
 
 import copy
+import multiprocessing
 from pathlib import Path
 
 from . import interrupt
@@ -206,7 +207,8 @@ def run(scenario: Scenario, out=None, methods=None, jobs: int = 1, progress=None
     jobs : int
         Cases run in parallel, in separate processes, submitted the expected longest first
         (``global``, then ``ppmp`` with step 1, then the rest); results equal a serial run's and
-        keep the scenario's order.
+        keep the scenario's order. The workers are spawned and import the calling script again: in a
+        script, call ``run`` under ``if __name__ == "__main__":`` (a worker raises ``RuntimeError`` otherwise).
     progress : callable, optional
         Called with each finished :class:`CaseResult` and the count ``(done, total)``; on a
         resume, first with ``None`` and the count of the cases kept.
@@ -230,6 +232,12 @@ def run(scenario: Scenario, out=None, methods=None, jobs: int = 1, progress=None
         Ctrl-C or SIGTERM; ``.result`` holds the finished cases (also in ``out``).
     """
     _check_scenario(scenario, "run")
+    if jobs != 1 and getattr(multiprocessing.current_process(), "_inheriting", False):
+        # a worker process importing the user's script (spawn runs it again, as __mp_main__): its top-level
+        # run() would start a run of its own, into the folder the parent holds
+        raise RuntimeError("prpr_nlp.run(jobs > 1) was called while a worker process was starting: the workers "
+                           "import the script again, so its top level must be guarded by "
+                           "'if __name__ == \"__main__\":' (Python's multiprocessing, 'spawn')")
     cases = _select(scenario, methods)
     if isinstance(jobs, bool) or not isinstance(jobs, int):
         raise ScenarioError("jobs", "must be an integer", jobs)

@@ -179,3 +179,21 @@ def test_numpy_scalars_are_numbers_but_numpy_booleans_are_not():
     assert sc.to_dict()["trajectory"]["poses"] == 41 and type(sc.to_dict()["trajectory"]["poses"]) is int
     with pytest.raises(prpr_nlp.ScenarioError, match="trajectory.poses: must be a number"):
         prpr_nlp.load_scenario(SPIRAL, trajectory={"poses": np.bool_(True)})
+
+
+def test_run_with_jobs_in_an_unguarded_script_says_how_to_mend_it(tmp_path):
+    """spawn's workers import the calling script again; its top-level run(jobs=2) used to start a run of its own
+    in every worker, which failed on the folder's lock, and the cases came back without a word why."""
+    import subprocess
+    import sys
+
+    script = tmp_path / "unguarded.py"
+    script.write_text(
+        "import prpr_nlp\n"
+        f"sc = prpr_nlp.load_scenario({str(SPIRAL)!r}, trajectory={{'poses': 41}},\n"
+        "                            cases=[{'method': 'evaluate', 'initial_rho1_m': [0.29, 0.29, 0.29]},\n"
+        "                                   {'method': 'ppmp', 'initial': 'given', 'initial_rho1_m': [0.2] * 3}])\n"
+        f"print([c.status for c in prpr_nlp.run(sc, out={str(tmp_path / 'out')!r}, jobs=2).cases])\n")
+    p = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    assert "its top level must be guarded by 'if __name__ == \"__main__\":'" in p.stderr, p.stderr[-2000:]
+    assert "ok" not in p.stdout  # the cases say their workers died; none is reported as solved
