@@ -90,17 +90,31 @@ def bench_step2(repeats: int) -> None:
             t0 = time.perf_counter()
             rho1, feas, conv, iters, _ = solver.run(tr, F, starts[fixed])
             times.append(time.perf_counter() - t0)
+        # the same step compiled to C (prpr_nlp.model.native; once a library is cached, this loads it)
+        t0 = time.perf_counter()
+        compiled = solver.compile()
+        compile_s = time.perf_counter() - t0
+        first = solver.run(tr, F, starts[fixed])
+        fast = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            solver.run(tr, F, starts[fixed])
+            fast.append(time.perf_counter() - t0)
+        same = all(np.array_equal(a, b) for a, b in zip(first[:4], (rho1, feas, conv, iters)))
         ref = Step2Ipopt(model, fixed, ppmp.step_settings(sc))
         t0 = time.perf_counter()
         rho_ref = ref.run(tr, F, starts[fixed])[0]
         t_ipopt = time.perf_counter() - t0
         med, lo, hi = _median_min_max(times)
-        rows.append([fixed_tag(fixed), build, med, lo, hi, int(iters.sum()), int((~conv).sum()), t_ipopt,
-                     t_ipopt / med, float(np.abs(rho1 - rho_ref).max())])
+        rows.append([fixed_tag(fixed), build, med, lo, hi, compiled, compile_s, statistics.median(fast), same,
+                     int(iters.sum()), int((~conv).sum()), t_ipopt, t_ipopt / med, float(np.abs(rho1 - rho_ref).max())])
     write_table("step2", "PPMP step 2: one 801-pose pass",
-                ["fixed", "build_s", "pass_median_s", "pass_min_s", "pass_max_s", "newton_iterations",
-                 "unconverged_poses", "ipopt_loop_s", "speed-up", "max_diff_vs_ipopt_m"], rows,
-                f"Median of {repeats} passes from the printed start of each row; `ipopt_loop_s` is the same pass "
+                ["fixed", "build_s", "pass_median_s", "pass_min_s", "pass_max_s", "compiled", "compile_s",
+                 "compiled_pass_median_s", "bit_identical", "newton_iterations", "unconverged_poses", "ipopt_loop_s",
+                 "speed-up", "max_diff_vs_ipopt_m"], rows,
+                f"Median of {repeats} passes from the printed start of each row, in CasADi's virtual machine "
+                "(`pass_*`) and compiled to C (`compiled_pass_median_s`; `compile_s` makes or loads the library, "
+                "`bit_identical` compares the two passes' every output); `ipopt_loop_s` is the same pass "
                 "with an IPOPT nlpsol per pose in a Python loop (one run).")
 
 
