@@ -82,7 +82,7 @@ def bench_step2(repeats: int) -> None:
     rows = []
     for fixed in DOKR_COMBINATIONS:
         t0 = time.perf_counter()
-        solver = ppmp.Step2(model, fixed, ppmp.step_settings(sc))
+        solver = ppmp.Step2(model, fixed, ppmp.step_settings(sc), compile_after=None)  # the VM, however many runs
         build = time.perf_counter() - t0
         solver.run(tr, F, starts[fixed])  # first call allocates the mapped pass
         times = []

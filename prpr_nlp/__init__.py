@@ -14,6 +14,8 @@ The API in one screen (see ``help(prpr_nlp.solve)`` and docs/api.md)::
 Importing the package changes no environment variable and no matplotlib backend.
 """
 
+from typing import TYPE_CHECKING
+
 __version__ = "0.2.0"
 
 # The names are loaded on first use (PEP 562): ``import prpr_nlp`` itself imports no CasADi, numpy or
@@ -34,11 +36,26 @@ __all__ = [
 ]
 
 
+#: The subpackages and modules, reachable as attributes as when the package imported them all
+#: (``prpr_nlp.model.Model``), each imported on first use.
+_SUBMODULES = {"api", "cli", "evaluation", "exceptions", "interrupt", "io", "methods", "model", "reporting",
+               "runner", "sweep"}
+
+if TYPE_CHECKING:  # what a type checker or an IDE reads: the names as they are
+    from . import sweep  # noqa: F401
+    from .api import RunInterrupted, configs_dir, load_results, load_scenario, run, solve  # noqa: F401
+    from .evaluation import CaseResult, RunResult, Status  # noqa: F401
+    from .exceptions import PrprError, ResultsError, ScenarioError  # noqa: F401
+    from .io.scenario import CaseSpec, Scenario  # noqa: F401
+    from .methods.registry import METHODS  # noqa: F401
+    from .model import Geometry, Model  # noqa: F401
+
+
 def __getattr__(name):
     import importlib
 
-    if name == "sweep":  # prpr_nlp.sweep(...) runs a sweep; the package is callable (Dask is imported only then)
-        return importlib.import_module(".sweep", __name__)
+    if name in _SUBMODULES:  # prpr_nlp.sweep(...) runs a sweep: that package is callable (Dask only then)
+        return importlib.import_module(f".{name}", __name__)
     if name not in _LAZY:
         raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
     value = getattr(importlib.import_module(_LAZY[name], __name__), name)

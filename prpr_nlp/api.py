@@ -232,10 +232,11 @@ def run(scenario: Scenario, out=None, methods=None, jobs: int = 1, progress=None
         Ctrl-C or SIGTERM; ``.result`` holds the finished cases (also in ``out``).
     """
     _check_scenario(scenario, "run")
-    if jobs != 1 and getattr(multiprocessing.current_process(), "_inheriting", False):
+    if getattr(multiprocessing.current_process(), "_inheriting", False):
         # a worker process importing the user's script (spawn runs it again, as __mp_main__): its top-level
-        # run() would start a run of its own, into the folder the parent holds
-        raise RuntimeError("prpr_nlp.run(jobs > 1) was called while a worker process was starting: the workers "
+        # run() would start a run of its own, into a folder the parent may hold (whatever its jobs: a serial
+        # run before a parallel one in the same script runs in every worker too)
+        raise RuntimeError("prpr_nlp.run was called while a worker process was starting: the workers "
                            "import the script again, so its top level must be guarded by "
                            "'if __name__ == \"__main__\":' (Python's multiprocessing, 'spawn')")
     cases = _select(scenario, methods)

@@ -829,16 +829,19 @@ def test_a_signal_while_a_worker_is_spawned_is_a_clean_interruption(tmp_path, si
 
 # --- the hostile review of 2026-12-22 ---------------------------------------------------
 
-@pytest.mark.parametrize("delay", [0.2, 0.35, 0.5])
+@pytest.mark.parametrize("delay", [0.1, 0.25, 0.5])
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_a_signal_while_the_command_starts_is_130_without_a_traceback(tmp_path, delay, sig):
-    """While numpy and CasADi load, before the command's own handlers (__main__.py): it was a KeyboardInterrupt
-    traceback (SIGINT) or death by the signal (SIGTERM, 143). (Within Python's own start, the first 50 ms or so
-    here, before any of the package runs, the signal's default action stands.)"""
-    scenario = write_yaml(tmp_path / "s.yaml", spiral_dict(41, cases=EVALUATE))
-    code, err = _signal_after(["run", scenario, "--out", tmp_path / "out"], delay, sig)
-    assert code in (130, 0), (code, err)  # 0: the run finished first (a slow signal on a fast machine)
-    assert "Traceback" not in err, err
+    """While the package, numpy and CasADi load: ``import prpr_nlp`` imported CasADi before the command's
+    handlers were in place, and a signal then was a KeyboardInterrupt traceback (SIGINT) or death by the
+    signal (SIGTERM, 143). The package now loads its names on first use, CasADi is imported under the
+    command's handlers, and __main__.py sets its own first. (Within Python's own start, the first 50 ms or so
+    here, before any of the package runs, the signal's default action stands.) The run takes seconds: the
+    signal always comes before its end."""
+    d = spiral_dict(101, cases=[{"method": "global", "fixed": ["11", "21", "31"]}])
+    code, err = _signal_after(["run", write_yaml(tmp_path / "s.yaml", d), "--out", tmp_path / "out"], delay, sig)
+    assert code == 130 and "Traceback" not in err, (code, err)
+    assert err.strip().splitlines()[-1].startswith("interrupted"), err
 
 
 def test_summary_nested_too_deeply_is_one_line(tmp_path):
@@ -892,5 +895,6 @@ def test_a_speed_too_small_for_finite_times_names_the_speed(tmp_path):
     d = spiral_dict(41, cases=EVALUATE)
     d["trajectory"]["speed_m_s"] = 1e-320  # positive, but the duration overflows
     line = _one_line(run_cli("run", write_yaml(tmp_path / "s.yaml", d), "--out", tmp_path / "o"))
-    assert line == "error: trajectory.speed_m_s: is too small: the trajectory's times are not finite, got 1e-320"
+    assert line == ("error: trajectory.speed_m_s: gives times that are not finite (the path's length over the "
+                    "speed overflows), got 1e-320")
     assert not (tmp_path / "o").exists()

@@ -1,7 +1,10 @@
 """The per-pose functions compiled to C (prpr_nlp.model.native): the same numbers as CasADi's virtual
 machine, bit for bit, and the virtual machine whenever compiling is off, impossible or fails."""
 
+import os
 import shutil
+import stat
+import time
 
 import casadi as ca
 import numpy as np
@@ -143,7 +146,6 @@ def test_cache_that_is_a_file_falls_back_to_a_temporary_folder(tmp_path, monkeyp
 
 def test_prune_keeps_the_most_recent(tmp_path, monkeypatch):
     monkeypatch.setattr(native, "MAX_LIBRARIES", 2)
-    import os
     for i in range(4):
         p = tmp_path / f"f{i}.so"
         p.write_bytes(b"x")
@@ -154,14 +156,56 @@ def test_prune_keeps_the_most_recent(tmp_path, monkeypatch):
 
 
 @pytest.mark.skipif(not HAS_CC, reason="no C compiler")
-def test_step2_compiles_only_once_its_passes_cover_enough_poses(cache, monkeypatch):
-    from prpr_nlp.methods import ppmp_step
+def test_step2_compiles_only_once_its_passes_cover_enough_poses(cache):
     sc, tr, F, model = _setup(41)
-    monkeypatch.setattr(ppmp_step, "COMPILE_AFTER_POSES", 100)
-    s = Step2(model, ("11",), ppmp.step_settings(sc))
+    s = Step2(model, ("11",), ppmp.step_settings(sc), compile_after=100)
+    never = Step2(model, ("11",), ppmp.step_settings(sc), compile_after=None)
+    never.run_many(tr, F, np.full((10, 3), 0.2))
+    assert not never.step.is_a("External")
     first = s.run(tr, F, (0.2, 0.2, 0.2))
     assert not s.step.is_a("External")  # 41 poses
     s.run_many(tr, F, [(0.2, 0.2, 0.2), (0.1, 0.2, 0.25)])  # 123 in all: compiled now, and used
     assert s.step.is_a("External")
     for x, y in zip(first, s.run(tr, F, (0.2, 0.2, 0.2))):
         np.testing.assert_array_equal(x, y)
+
+
+@pytest.mark.skipif(not HAS_CC, reason="no C compiler")
+@pytest.mark.parametrize("kind", ["link", "world-writable", "group-writable"])
+def test_a_cache_folder_others_could_write_is_never_used(tmp_path, monkeypatch, kind):
+    """A library there is loaded and run: one planted by another user, with a record to match, must not be."""
+    shared = tmp_path / "shared"
+    shared.mkdir()
+    if kind == "link":
+        given = tmp_path / "link"
+        given.symlink_to(shared)
+    else:
+        given = shared
+        shared.chmod(0o777 if kind == "world-writable" else 0o770)
+    monkeypatch.setenv("PRPR_NLP_CACHE", str(given))
+    monkeypatch.delenv(native.ENV, raising=False)
+    fallback = tmp_path / "tmp"
+    fallback.mkdir()
+    monkeypatch.setattr(native.tempfile, "tempdir", str(fallback))
+    assert native.cache_dir() == fallback / f"prpr_nlp-{os.getuid()}"
+    assert native.compiled(_tiny(f"tiny_{kind.replace('-', '_')}")).is_a("External")
+    assert not list(shared.iterdir())  # nothing written where others could
+    (fallback / f"prpr_nlp-{os.getuid()}").chmod(0o777)  # the fallback no better: nothing is compiled
+    f = _tiny("tiny_nowhere")
+    assert native.cache_dir() is None and native.compiled(f) is f
+
+
+@pytest.mark.skipif(not HAS_CC, reason="no C compiler")
+def test_libraries_are_the_users_alone_and_leftovers_are_pruned(cache):
+    stale = cache / ".build-abandoned"
+    stale.mkdir()
+    (stale / "f.c").write_text("int x;")
+    old = time.time() - 2 * native.COMPILE_TIMEOUT_S
+    os.utime(stale, (old, old))
+    fresh = cache / ".build-running"  # another process compiling now
+    fresh.mkdir()
+    native.compiled(_tiny("tiny_modes"))
+    libs = list(cache.glob("tiny_modes-*"))
+    assert len(libs) == 2 and all(stat.S_IMODE(p.stat().st_mode) == 0o600 for p in libs)
+    assert not stale.exists() and fresh.exists()
+    assert not list(cache.glob(".load-*"))  # the private copy removed once loaded

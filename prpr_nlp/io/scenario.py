@@ -348,9 +348,10 @@ def from_dict(raw, base_dir=".") -> Scenario:
         problem = exc.strerror if isinstance(exc, OSError) and exc.strerror else type(exc).__name__
         raise ScenarioError("trajectory.path", f"cannot read waypoints ({problem})", trajectory.get("path")) from None
     if tr.n_poses >= 2 and np.all(np.isfinite(tr.P)) and not np.all(np.isfinite(tr.t)) and "speed_m_s" in trajectory:
-        # the poses are fine, their times are not: the speed is so small that the duration overflows
-        raise ScenarioError("trajectory.speed_m_s", "is too small: the trajectory's times are not finite",
-                            trajectory["speed_m_s"])
+        # the poses are fine, their times are not: the path's length over the speed overflows (a tiny
+        # speed, or a path of 1e307 m)
+        raise ScenarioError("trajectory.speed_m_s", "gives times that are not finite (the path's length over "
+                                                    "the speed overflows)", trajectory["speed_m_s"])
     if tr.n_poses < 2 or not np.all(np.isfinite(tr.P)) or not np.all(np.isfinite(tr.t)) or not np.all(tr.dt > 0):
         raise ScenarioError("trajectory", "must have at least 2 distinct, finite, successive poses",
                             trajectory["kind"])

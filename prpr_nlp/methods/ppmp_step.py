@@ -236,8 +236,11 @@ class Step2:
     only evaluates.
     """
 
-    def __init__(self, model: Model, fixed, settings: StepSettings):
+    def __init__(self, model: Model, fixed, settings: StepSettings, compile_after: int | None = COMPILE_AFTER_POSES):
+        """``compile_after``: the poses its passes cover before it compiles its step (None: never, as
+        ``benchmarks/run.py step2`` times the virtual machine)."""
         self.model, self.fixed, self.settings = model, tuple(fixed), settings
+        self.compile_after = compile_after
         self.free = free_indices(fixed)
         self.step = self._build_step()
         self._passes: dict[int, ca.Function] = {}
@@ -255,10 +258,10 @@ class Step2:
         return self.step.is_a("External")
 
     def _count(self, poses: int) -> None:
-        """Compile once the passes of this solver have covered :data:`COMPILE_AFTER_POSES` poses:
+        """Compile once the passes of this solver have covered ``compile_after`` poses:
         a compilation (about a second, once per machine) pays for itself only on many passes."""
         self._poses_run += poses
-        if self._poses_run >= COMPILE_AFTER_POSES:
+        if self.compile_after is not None and self._poses_run >= self.compile_after:
             self.compile()
 
     def _build_step(self) -> ca.Function:
