@@ -1,5 +1,5 @@
 # The seed spiral (configs/spiral.yaml, 801 poses) over four platform sizes, every DOKR
-# combination with the PPMP and the whole-trajectory NLP: 4 points x 16 cases. Hours on
+# combination with the PPMP and the whole-trajectory NLP: 4 points x 16 cases. About 15 minutes on
 # 2 cores; minutes on a cluster:
 #   python -m prpr_nlp sweep configs/sweep_platform.yaml --out sweep_platform --scheduler tcp://host:8786
 name: sweep_platform
