@@ -326,7 +326,7 @@ REGRESSIONS = [
     ("spiral overflows", lambda d: (d["trajectory"].update(psi_deg=1, beta_end_deg=3600), d)[1],
      "trajectory: must have at least 2 distinct, finite, successive poses, got 'spiral'"),
     ("time overflows", _set(("trajectory", "speed_m_s"), 5e-324),
-     "trajectory: must have at least 2 distinct, finite, successive poses, got 'spiral'"),
+     "trajectory.speed_m_s: gives times that are not finite (the path's length over the speed overflows), got 5e-324"),
     ("zero-length line", _set(("trajectory",), {"kind": "line", "start_m": [0, 0], "end_m": [0, 0]}),
      "trajectory: must have at least 2 distinct, finite, successive poses, got 'line'"),
 ]

@@ -898,3 +898,16 @@ def test_a_speed_too_small_for_finite_times_names_the_speed(tmp_path):
     assert line == ("error: trajectory.speed_m_s: gives times that are not finite (the path's length over the "
                     "speed overflows), got 1e-320")
     assert not (tmp_path / "o").exists()
+
+
+def test_landscape_poses_beyond_the_results_are_refused(tmp_path):
+    """It drew every figure but the landscapes, which left such poses out without a word."""
+    d = spiral_dict(41, cases=[{"method": "ppmp", "fixed": ["11", "31"], "initial": "given",
+                                "initial_rho1_m": [0.29, 0.29, 0.29]}])
+    scenario = write_yaml(tmp_path / "s.yaml", d)
+    out = tmp_path / "out"
+    assert run_cli("run", scenario, "--out", out, "--quiet").returncode == 0
+    line = _one_line(run_cli("plot", out, "--landscape-poses", "3,99999"))
+    assert line == "error: --landscape-poses: must be poses of the results (0 to 40), got 99999", line
+    assert not (out / "figures").exists()
+    assert run_cli("plot", out, "--landscape-poses", "3,40", "--quiet").returncode == 0

@@ -87,6 +87,10 @@ def plot_results(out_dir, fmt: str = "png", cases=None, animate=None, landscape_
         if unknown:
             raise ResultsError("--cases", f"no such case in {out / 'summary.json'}", unknown[0])
     with_rows = [c for c in run.cases if c.n_poses and (cases is None or c.case in cases)]
+    n = max((c.n_poses for c in with_rows), default=0)
+    beyond = [k for k in landscape_poses or () if not 0 <= k < n]
+    if beyond and with_rows:  # else every landscape left it out without a word
+        raise ResultsError("--landscape-poses", f"must be poses of the results (0 to {n - 1})", beyond[0])
     fig_dir = out / "figures"
     written: list[Path] = []
 
