@@ -117,10 +117,11 @@ def source(f: ca.Function) -> str:
     return cg.dump()
 
 
-def library_path(f: ca.Function, code: str, cc: tuple[str, str]) -> Path:
+def library_path(f: ca.Function, code: str, cc: tuple[str, str, str]) -> Path:
     """Where ``f``'s library is cached: named by the function and a hash of its source, the compiler
-    and its flags, and CasADi's version (another version may generate other code). Beside it, its
-    record (``.sha256``: the key and the library's own hash), written after it."""
+    (:func:`_compiler`: its path, version and target), the flags and CasADi's version (another version
+    may generate other code). Beside it, its record (``.sha256``: the key and the library's own hash),
+    written after it."""
     folder = cache_dir()
     if folder is None:
         raise OSError("no private folder for the compiled libraries")
@@ -132,6 +133,11 @@ def _record(lib: Path) -> Path:
     return lib.with_suffix(".sha256")
 
 
+def _key(lib: Path) -> str:
+    """The key a library's name carries (:func:`library_path`), which its record must name too."""
+    return lib.stem.rsplit("-", 1)[-1]
+
+
 def _cached_bytes(lib: Path) -> bytes | None:
     """The cached library's bytes if its record names this key and their hash: else None (missing,
     truncated, another key's, half written), and the caller makes it again."""
@@ -140,7 +146,7 @@ def _cached_bytes(lib: Path) -> bytes | None:
         data = lib.read_bytes()
     except (OSError, ValueError):
         return None
-    ok = key == lib.stem.rsplit("-", 1)[-1] and hashlib.sha256(data).hexdigest() == digest
+    ok = key == _key(lib) and hashlib.sha256(data).hexdigest() == digest
     return data if ok else None
 
 
@@ -195,7 +201,7 @@ def _build(code: str, lib: Path, cc: str) -> bytes:
         subprocess.run([cc, *FLAGS, str(c_file), "-o", str(so_file), "-lm"], check=True, capture_output=True,
                        timeout=COMPILE_TIMEOUT_S)
         data = so_file.read_bytes()
-        rec.write_text(f"{lib.stem.rsplit('-', 1)[-1]} {hashlib.sha256(data).hexdigest()}\n")
+        rec.write_text(f"{_key(lib)} {hashlib.sha256(data).hexdigest()}\n")
         so_file.chmod(0o600)
         rec.chmod(0o600)
         os.replace(so_file, lib)
