@@ -9,7 +9,8 @@ import pytest
 from conftest import model_costs, spiral_dict
 from prpr_nlp import api
 from prpr_nlp.io import scenario as S
-from prpr_nlp.methods import certificate as cert
+from prpr_nlp.methods import certificate
+from prpr_nlp.methods import pose_bound as cert
 from prpr_nlp.methods.relaxation import best_point
 from prpr_nlp.model import Model
 
@@ -63,13 +64,13 @@ def test_a_leg_whose_direction_flips_within_a_cell_gives_a_bound_still_below_eve
     # a box holding it points anywhere (leg 2: the whole circle), one beside it does not
     boxes = np.array([[[0, 16], [flips[0] - 1, flips[0] + 2], [0, 16]], [[0, 16], [flips[0] - 8, flips[0]], [0, 16]]])
     parts = cert._gather(tab, np.zeros(2, int), boxes)
-    span = parts["t2"][:, 1] - parts["t1"][:, 1]
+    span = parts["span"][:, 1]
     assert span[0] == pytest.approx(2 * np.pi) and span[1] < np.pi
     # the coarse tables too: a box holding the cell, on their lengths, may point anywhere
     coarse = cert.PoseTables(model, tr, F, [j], STROKE, cert.COARSE)
     c0 = flips[0] // 16 * 16
     wild = cert._gather(coarse, np.zeros(1, int), np.array([[[0, 16], [c0, c0 + 16], [0, 16]]]))
-    assert wild["t2"][0, 1] - wild["t1"][0, 1] == pytest.approx(2 * np.pi)
+    assert wild["span"][0, 1] == pytest.approx(2 * np.pi)
     lower, upper, best = cert.pose_minimum(tab, 0, sign, MARGIN, STROKE, {}, [0, 1, 2])
     rng = np.random.default_rng(7)
     near_flip = np.clip(rng.uniform(*STROKE, (3, 20_000)) * [[1], [0], [1]] + [[0], [tab.g[flips[0]]], [0]]
@@ -102,11 +103,9 @@ def test_a_box_reads_the_same_figures_from_the_coarse_tables_as_from_the_full_on
     rng = np.random.default_rng(3)
     boxes, k = _aligned_boxes(rng, 300, cert.COARSE), rng.integers(0, 3, 300)
     a, b = cert._gather(full, k, boxes), cert._gather(coarse, k, boxes)
-    for name in ("A1", "A2", "B", "dmax", "C", "a", "rho2", "M", "F"):
+    for name in ("A1", "A2", "B", "dmax", "C", "a", "rho2", "M", "F", "n1", "n2"):
         assert np.array_equal(a[name], b[name]), name
-    np.testing.assert_allclose(b["t2"] - b["t1"], a["t2"] - a["t1"], rtol=0, atol=1e-12)
-    turns = (b["t1"] - a["t1"]) / (2 * np.pi)
-    np.testing.assert_allclose(turns, np.round(turns), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(b["span"], a["span"], rtol=0, atol=1e-12)
     # through the tiers: those boxes at the coarse tables, one a cell wide at the full ones
     tiers = cert.TieredTables(model, tr, F, STROKE)
     narrow = np.array([[[0, 1], [0, 4096], [8, 16]]])
@@ -135,7 +134,7 @@ def test_the_tiered_tables_give_a_poses_bound_of_its_full_tables(seed41, held):
 def test_a_held_bound_is_below_the_relaxations_grid_point_and_close_to_it(seed41):
     model, tr, F = seed41
     value = best_point(model, tr, F, ("31",), STROKE, MARGIN, 0.014, 0.002)[1.0][0]
-    r = cert.certified_bound(model, tr, F, ("31",), STROKE, MARGIN, 1.0, 0.014)  # the other sign: 100 s
+    r = certificate.certified_bound(model, tr, F, ("31",), STROKE, MARGIN, 1.0, 0.014)  # the other sign: 100 s
     assert r["N"] <= value * (1 + 1e-12) and r["N"] <= r["upper_N"]
     assert r["N"] >= value * 0.99, (r, value)  # the grid point's held lengths are near the best ones
     # the relaxation at a held length, from the model alone on a 2 mm grid of the free ones, every pose:
@@ -194,9 +193,50 @@ def test_a_spent_budget_gives_a_proved_figure_that_only_rises_with_the_budget(se
     """Best first: the figure of a spent budget is the least bound of the boxes left, below the
     closed figure, and a larger budget never lowers it."""
     model, tr, F = seed41
-    runs = [cert.certified_bound(model, tr, F, ("31",), STROKE, MARGIN, 1.0, 0.014, max_held_boxes=b)
+    runs = [certificate.certified_bound(model, tr, F, ("31",), STROKE, MARGIN, 1.0, 0.014, max_held_boxes=b)
             for b in (3, 12, 10_000)]
     assert [r["closed"] for r in runs] == [False, False, True]
     assert [r["boxes"] for r in runs[:2]] == [3, 12]
     assert runs[0]["N"] <= runs[1]["N"] <= runs[2]["N"] <= runs[2]["upper_N"]
     assert runs[0]["N"] < runs[2]["N"]
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_the_arcs_extremes_are_those_of_their_points(seed):
+    """pose_bound's arcs without angles: the largest |g . n|, and the range of m . n, over an arc of
+    any span (below pi, from pi on, the whole circle) are those of the arc's points, sampled finely."""
+    rng = np.random.default_rng(seed)
+    n = 400
+    t0 = rng.uniform(-np.pi, np.pi, n)
+    span = np.concatenate([rng.uniform(0, np.pi, n // 2), rng.uniform(np.pi, 2 * np.pi, n // 4),
+                           np.full(n // 4, 2 * np.pi)])
+    unit = lambda t: np.stack([np.cos(t), np.sin(t)], axis=-1)  # noqa: E731
+    n1, n2, g = unit(t0), unit(t0 + span), rng.normal(size=(n, 2))
+    ts = t0[:, None] + span[:, None] * np.linspace(0, 1, 20_001)[None, :]
+    dots = g[:, 0, None] * np.cos(ts) + g[:, 1, None] * np.sin(ts)
+    np.testing.assert_allclose(cert._arc_abs_max(g, n1, n2, span), np.abs(dots).max(axis=1), rtol=1e-6)
+    lo, hi = cert._arc_range(g, n1, n2, span)
+    np.testing.assert_allclose(lo, dots.min(axis=1), rtol=1e-6, atol=1e-9)
+    np.testing.assert_allclose(hi, dots.max(axis=1), rtol=1e-6, atol=1e-9)
+
+
+def test_the_poses_of_several_held_boxes_bounded_together_give_each_its_own_figures(seed41):
+    """certificate.HELD_BATCH: pose_minima with each item's own held cells, stop and width gives each
+    item exactly what it gives alone."""
+    model, tr, F = seed41
+    tiers = cert.TieredTables(model, tr, F, STROKE)
+    asks = [(3, {1: (1024, 1536)}, np.inf, 512), (17, {1: (0, 2048)}, 250.0, 2048), (3, {1: (1536, 1600)}, np.inf, 64)]
+    together = cert.pose_minima([(tiers, k) for k, *_ in asks], 1.0, MARGIN, STROKE, [h for _, h, _, _ in asks],
+                                [0, 2], stop_above=[s for *_, s, _ in asks], min_width=[w for *_, w in asks])
+    for (k, h, stop, w), got in zip(asks, together):
+        alone = cert.pose_minima([(tiers, k)], 1.0, MARGIN, STROKE, h, [0, 2], stop_above=stop, min_width=w)[0]
+        assert got[:2] == alone[:2] and np.array_equal(got[2], alone[2])
+
+
+def test_a_batch_of_held_boxes_proves_what_one_at_a_time_proves(seed41):
+    """Boxes taken HELD_BATCH at a time, or one at a time: both close, within the tolerance of each other."""
+    model, tr, F = seed41
+    one, eight = (certificate.certified_bound(model, tr, F, ("11", "21"), STROKE, MARGIN, 1.0, 0.014, batch=b)
+                  for b in (1, 8))
+    assert one["closed"] and eight["closed"]
+    assert eight["N"] == pytest.approx(one["N"], rel=certificate.HELD_TOL[2])

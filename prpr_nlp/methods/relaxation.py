@@ -231,19 +231,21 @@ def _lazy_value(tab, poses, margin, coarse_at, fine_at, sign, beat: float):
 
 
 def pose_values(model, tr, F, fixed, stroke, margin: float, coarse: float, h, sign: float,
-                tables: LegTables | None = None) -> np.ndarray:
+                tables: LegTables | None = None, at_h=None) -> np.ndarray:
     """Each pose's own minimum with the held lengths at ``h`` (leg order) and the free ones on the
     coarse grid: an upper estimate of ``m_k(h)`` at every pose, to find the poses a refined ``h``
     leaves above its value. ``tables``: the legs' tables on the coarse grid, when called for many
     ``h`` (:func:`coarse_tables`); only ``h`` is then evaluated, in tables of its own (merged into
-    the coarse ones, 10 ms a call went into copying them)."""
+    the coarse ones, 10 ms a call went into copying them). ``at_h``: ``(tables, j)``, the tables of
+    several ``h`` evaluated together, ``h`` at their columns ``j, j + 1, ...`` (held legs in order)."""
     gc = grid(stroke, coarse)
     free = free_indices(fixed)
     held = [i for i in range(3) if i not in free]
     tab = tables if tables is not None else coarse_tables(model, tr, F, stroke, coarse)
-    at_h = LegTables(model, tr, F, np.asarray(h, float), stroke) if held else None  # h[j]: column j
+    if at_h is None:
+        at_h = (LegTables(model, tr, F, np.asarray(h, float), stroke), 0) if held else None  # h[j]: column j
     on_grid = tab.index([gc])[0]
-    legs = [(tab, on_grid) if i in free else (at_h, np.array([held.index(i)])) for i in range(3)]
+    legs = [(tab, on_grid) if i in free else (at_h[0], np.array([at_h[1] + held.index(i)])) for i in range(3)]
     crosses = None
     if len(held) == 1:  # the two free legs' numerator of Cramer's rule is the same for every h: made once
         name, (a, b) = next((n, ab) for n, ab in CROSS_PAIRS.items() if held[0] not in ab)
