@@ -98,9 +98,16 @@ MUMPS_MEM_PERCENT = 1000
 #: are as fast either way (docs/whole_trajectory_evidence.md, section 19).
 MUMPS_SCALING = 0
 
+#: No ``nlp_grad``: CasADi builds, at every ``nlpsol`` it creates, the gradient of the Lagrangian in ``x``
+#: and ``p``, for the multipliers of the parameters (``lam_p``), which nothing here reads. Seed, 801
+#: poses, nothing held: an ``nlpsol`` that shares another's derivatives took 1.0 s, now 0.26 s; the first
+#: 2.3 s, now 1.9 s. IPOPT's iterates do not depend on it.
+NO_NLP_GRAD = {"no_nlp_grad": True, "calc_lam_p": False}
+
 IPOPT_DEFAULTS = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-8,
                   "ipopt.mu_strategy": "adaptive", "expand": True, "ipopt.max_resto_iter": RESTORATION_ITER_CAP,
-                  "ipopt.mumps_mem_percent": MUMPS_MEM_PERCENT, "ipopt.mumps_scaling": MUMPS_SCALING}
+                  "ipopt.mumps_mem_percent": MUMPS_MEM_PERCENT, "ipopt.mumps_scaling": MUMPS_SCALING,
+                  **NO_NLP_GRAD}
 #: Warm start: a small barrier parameter and bound push, so that IPOPT stays near the
 #: given point instead of first walking to the analytic centre and losing the basin.
 IPOPT_WARM = {"ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-5, "ipopt.warm_start_bound_push": 1e-6,
