@@ -106,8 +106,12 @@ def leg_costs(legs, poses, crosses=None):
     return axis_costs(c, sc, ok, legs[0][0].F[poses], crosses)
 
 
-#: Grid points evaluated at once (poses x grid): a few arrays of this many doubles.
-CHUNK_POINTS = 1 << 20
+#: Grid points evaluated at once (poses x grid): a few arrays of this many doubles. Small enough that
+#: they stay in a core's caches (512 KiB of L2 here) between the dozen array operations of a chunk:
+#: the certificate's pose_values with one length held (801 poses, 21 x 21 free grid) 35 ms a call at
+#: 1 << 20, 19 ms at 1 << 17, 12 ms at 1 << 16, 16 ms at 1 << 15; the grid search of 21 held about
+#: 5.3 to 6.7 s at 1 << 20, 3.1 s at 1 << 16 (one run each, the same figures).
+CHUNK_POINTS = 1 << 16
 
 
 def _chunks(n_poses: int, shape) -> list:
