@@ -240,3 +240,10 @@ def test_a_batch_of_held_boxes_proves_what_one_at_a_time_proves(seed41):
                   for b in (1, 8))
     assert one["closed"] and eight["closed"]
     assert eight["N"] == pytest.approx(one["N"], rel=certificate.HELD_TOL[2])
+
+
+@pytest.mark.parametrize("batch", [0, -1, 2.5])
+def test_a_batch_below_one_box_is_refused(seed41, batch):
+    model, tr, F = seed41
+    with pytest.raises(ValueError, match="batch: must be an integer of at least 1"):
+        certificate.certified_bound(model, tr, F, ("11",), STROKE, MARGIN, 1.0, 0.014, batch=batch)

@@ -64,6 +64,8 @@ def certified_bound(model, tr, F, fixed, stroke, margin, sign, coarse, tol=TOL, 
     held_tol = HELD_TOL[len(held)] if held_tol is None else held_tol
     max_held_boxes = MAX_HELD_BOXES if max_held_boxes is None else max_held_boxes
     batch = HELD_BATCH if batch is None else batch
+    if not (isinstance(batch, (int, np.integer)) and batch >= 1):
+        raise ValueError(f"batch: must be an integer of at least 1, got {batch!r}")
     g = np.linspace(*stroke, CELLS + 1)
     tiers, coarse_tab = TieredTables(model, tr, F, stroke), coarse_tables(model, tr, F, stroke, coarse)
 

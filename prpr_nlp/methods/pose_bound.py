@@ -15,8 +15,9 @@ as for one cell. For any ``w``, ``w . F = sum_i tau2_i (w . c_i)`` (Eq. 2), so
     max_i |tau2_i| >= |w . F| / sum_i max_(n on arc_i) |(M_i^T w) . n|,
 
 and the maximum over an arc is exact. With ``w`` a row of ``C^-1`` at the box's centre (``C`` the
-three columns), the bound tends to the centre's ``|tau2_j|`` as the box shrinks. ``|tau1_i| = |a_i|
-|tau2_i| <= |tau2_i|`` (Eq. 4), so it bounds the largest of the six forces. A box is dropped where a
+three columns; of its adjugate, as the bound does not depend on ``w``'s scale), the bound tends to
+the centre's ``|tau2_j|`` as the box shrinks. ``|tau1_i| = |a_i| |tau2_i| <= |tau2_i|`` (Eq. 4), so it
+bounds the largest of the six forces. A box is dropped where a
 distal length leaves its stroke everywhere in it, where ``s det(J2)`` stays below the margin
 everywhere in it (interval arithmetic on ``c1 . (c2 x c3)``), or where its bound reaches a value found
 at a box's centre. What is left, split down to the tables' cells, bounds every point below: the
@@ -287,7 +288,7 @@ def pose_minima(items, sign, margin, stroke, held_cells, free, tol=TOL, max_boxe
     ``held_cells``, ``stop_above`` and ``min_width`` are each one for every item or a list of one an item
     (the poses of several boxes of held lengths: :func:`~prpr_nlp.methods.certificate.certified_bound`)."""
     P = len(items)
-    per_item = lambda v: list(v) if isinstance(v, (list, tuple, np.ndarray)) else [v] * P  # noqa: E731
+    per_item = lambda v: list(v) if isinstance(v, (list, tuple)) or np.ndim(v) else [v] * P  # noqa: E731
     held_cells, stop_above = per_item(held_cells), np.asarray(per_item(stop_above), float)
     min_width = np.maximum(1, np.asarray(per_item(min_width), int))
     # the first boxes: each free length's stroke cut in FIRST_CUTS (fewer rounds of Python, same boxes)
