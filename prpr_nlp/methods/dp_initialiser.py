@@ -109,12 +109,16 @@ def cross_terms(a, b, F):
     return x, np.abs(np.einsum("...abd,...d->...ab", x, F))
 
 
-def _outer_cross(a, b):
-    """``a[.., p, :] x b[.., q, :]`` for every ``p, q``: (.., n_a, n_b, 3). Written out, since
-    ``np.cross`` copies its broadcast operands (measured: 2.3 of 8.5 s of the bound's grid)."""
-    a, b = a[..., :, None, :], b[..., None, :, :]
+def cross3(a, b):
+    """``a x b`` for 3-vectors (.., 3), broadcast. Written out, since ``np.cross`` copies its broadcast
+    operands (measured: 2.3 of 8.5 s of the bound's grid)."""
     return np.stack([a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1], a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
                      a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]], axis=-1)
+
+
+def _outer_cross(a, b):
+    """``a[.., p, :] x b[.., q, :]`` for every ``p, q``: (.., n_a, n_b, 3) (:func:`cross3`)."""
+    return cross3(a[..., :, None, :], b[..., None, :, :])
 
 
 def leg_directions(model: Model, tr, F, g: np.ndarray) -> np.ndarray:

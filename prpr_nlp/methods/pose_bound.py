@@ -30,6 +30,8 @@ import itertools
 
 import numpy as np
 
+from .dp_initialiser import cross3
+
 #: Cells of the tables of each leg over the stroke (a power of two: boxes are split in halves).
 CELLS = 4096
 #: A box is split while its bound is below the best value found by more than this (relative).
@@ -92,12 +94,6 @@ class PoseTables:
 def _cross(u, v):
     """The z component of ``u x v`` for 2-vectors (.., 2)."""
     return u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]
-
-
-def _cross3(u, v):
-    """``u x v`` for 3-vectors (.., 3), written out (``np.cross`` copies broadcast operands)."""
-    return np.stack([u[..., 1] * v[..., 2] - u[..., 2] * v[..., 1], u[..., 2] * v[..., 0] - u[..., 0] * v[..., 2],
-                     u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]], axis=-1)
 
 
 def _dot(u, v):
@@ -251,7 +247,7 @@ def _evaluate(parts: dict, sign, margin, stroke):
     c0, c1, c2 = C[..., 0], C[..., 1], C[..., 2]
     # C^-1's rows times det(C): c1 x c2, c2 x c0, c0 x c1 (each row j of it is a w below, whose scale
     # does not change the bound; written out, as np.linalg.inv of 3 x 3 matrices took 16 % of it)
-    W = np.stack([_cross3(c1, c2), _cross3(c2, c0), _cross3(c0, c1)], axis=1)  # (B, j, row)
+    W = np.stack([cross3(c1, c2), cross3(c2, c0), cross3(c0, c1)], axis=1)  # (B, j, row)
     det_C = (c0 * W[:, 0]).sum(axis=-1)
     wF = (W * F[:, None, :]).sum(axis=-1)  # (B, j): det(C) tau2_j
     with np.errstate(all="ignore"):
