@@ -247,3 +247,33 @@ def test_a_batch_below_one_box_is_refused(seed41, batch):
     model, tr, F = seed41
     with pytest.raises(ValueError, match="batch: must be an integer of at least 1"):
         certificate.certified_bound(model, tr, F, ("11",), STROKE, MARGIN, 1.0, 0.014, batch=batch)
+
+
+def test_the_poses_where_a_box_centre_is_infeasible_are_spread_over_the_path():
+    """The infeasible poses (first, in pose order) come out spread: every part of the path among the
+    first few, the same set, and the poses with values after them unchanged."""
+    vals = np.r_[np.full(800, np.inf), np.linspace(300.0, 200.0, 40)]
+    order = np.argsort(-vals, kind="stable")
+    out = certificate._spread_infeasible(order, 800)
+    assert sorted(out[:800]) == list(range(800)) and list(out[800:]) == list(order[800:])
+    first = np.sort(out[:8])  # eight of 800 around the path: no gap, the wrap included, much above 100
+    assert np.diff(np.r_[first, first[0] + 800]).max() < 150, first
+    assert list(certificate._spread_infeasible(order, 0)) == list(order)
+
+
+def test_a_box_looks_for_the_poses_that_exclude_it_all_along_the_path(monkeypatch):
+    """All three held: the relaxation is the problem, its feasible held lengths a small region at the
+    strokes' end, and a box around it is infeasible at many poses, each excluding another part of it.
+    With few poses a box, the first ones by index (the path's start, alike) leave such boxes open: the
+    figure stayed at 232.5 N, 40 % below the result, after 300 boxes. Spread over the path, they close
+    it within the tolerance of the point found (101 poses of the seed spiral, sign -1)."""
+    sc = S.from_dict(spiral_dict(101) | {"cases": [{"method": "global"}]})
+    tr = sc.build_trajectory()
+    F, model = np.asarray(sc.build_wrench(tr), float), Model(sc.manipulator.geometry)
+    monkeypatch.setattr(certificate, "MAX_POSES", 8)
+    r = certificate.certified_bound(model, tr, F, ("11", "21", "31"), STROKE, MARGIN, -1.0, 0.014,
+                                    max_held_boxes=300)
+    assert r["closed"] and r["N"] >= r["upper_N"] * (1 - certificate.HELD_TOL[3]), r
+    # the result of this combination (every base length at 0.29 m): never below the proved figure
+    c = max(model_costs(model, tr, F, j, np.full((3, 1), 0.29))[0][0] for j in range(tr.n_poses))
+    assert r["N"] <= c * (1 + 1e-12) and r["N"] >= 0.99 * c, (r["N"], c)

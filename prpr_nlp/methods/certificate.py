@@ -44,6 +44,30 @@ MAX_HELD_BOXES = 2_000
 HELD_BATCH = 8
 
 
+#: The golden ratio's fractional part: the points ``k SPREAD mod 1``, k = 0, 1, 2 ..., are evenly
+#: spread over [0, 1) however many are taken (Weyl's sequence, of least discrepancy for this ratio).
+SPREAD = 0.6180339887498949
+
+
+def _spread_infeasible(order, n_inf: int):
+    """``order`` (poses by decreasing grid value) with its first ``n_inf``, the poses where the box's
+    centre is infeasible (+inf; in increasing pose order), spread over the trajectory instead.
+
+    Consecutive poses are alike: the first :data:`MAX_POSES` by index, the start of the path, exclude
+    much the same part of a box, and one that no pose excludes whole stays open however many of them
+    are bounded. Poses far apart exclude different parts. Seed, all three held, sign -1, 500 boxes:
+    201.12 N not closed by index (the figure 173.43 N, 55 % below the result); spread, closed at
+    217 boxes, 386.62 N (docs/whole_trajectory_evidence.md, section 23)."""
+    if n_inf > 1:
+        head = order[:n_inf].copy()
+        order = order.copy()
+        # the k-th taken is the pose at the rank of frac(k SPREAD) among the n_inf: the first m taken,
+        # for every m, are near the m points k SPREAD mod 1 of [0, 1), which are evenly spread
+        rank = np.argsort(np.argsort((np.arange(n_inf) * SPREAD) % 1.0, kind="stable"), kind="stable")
+        order[:n_inf] = head[rank]
+    return order
+
+
 def certified_bound(model, tr, F, fixed, stroke, margin, sign, coarse, tol=TOL, max_boxes=MAX_BOXES,
                     held_tol=None, cutoff=np.inf, max_held_boxes=None, batch=None):
     """A proved lower bound of the relaxation over every pose for ``sign``, ``min_h max_k m_k(h)``,
@@ -80,7 +104,7 @@ def certified_bound(model, tr, F, fixed, stroke, margin, sign, coarse, tol=TOL, 
         for j, (hb, h_c) in enumerate(zip(hbs, h_cs)):
             vals = pose_values(model, tr, F, fixed, stroke, margin, coarse, h_c, sign, coarse_tab,
                                (at_h, j * len(held)))
-            order = np.argsort(-vals, kind="stable")
+            order = _spread_infeasible(np.argsort(-vals, kind="stable"), int(np.isinf(vals).sum()))
             # poses in decreasing grid value, while one may still raise the box's bound: a pose's own
             # bound is at most its grid value (a value of a point), so one below the bound cannot
             finest = not held or max(b - a for a, b in hb) <= 1  # a cell: every pose that may raise it
