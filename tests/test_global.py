@@ -774,3 +774,21 @@ def test_a_stage1_solve_that_ends_above_its_start_is_retried_with_the_adaptive_u
     assert r.ok and first["update"] == "adaptive", first
     assert first["monotone"]["result_N"] > first["start_N"] > first["result_N"]
     assert r.max_force_N == pytest.approx(first["result_N"], rel=1e-9) and r.max_force_N < 270.0
+
+
+def test_the_path_is_never_above_a_verified_candidates_path():
+    """tests/scenarios/path_below_ppmp.yaml: the refinement from the poses' best candidate ended at
+    380.2 N along the path (362.6 N after stage 2), above the PPMP case's 346.2 N and a PPMP pass's
+    313.2 N (a start of the method). The refinement now runs from the candidate of lowest path too,
+    and keeps the lower."""
+    import prpr_nlp
+
+    sc = prpr_nlp.load_scenario(Path(__file__).parent / "scenarios" / "path_below_ppmp.yaml",
+                                solver={"lower_bound": False})
+    ppmp, glob = (prpr_nlp.solve(sc, m, []) for m in ("ppmp", "global"))
+    assert ppmp.ok and ppmp.singularity_crossings == 0 and glob.ok
+    assert glob.max_force_between_steps_N <= ppmp.max_force_between_steps_N
+    assert glob.stats["stage1_N"] <= ppmp.max_force_N * (1 + 1e-6)  # stage 2 may then spend its slack
+    came = glob.stats["segment_refine_from"]
+    assert came["path_N"] <= came["start_path_N"] * (1 + 1e-12) < came["poses_best_path_N"]
+    assert glob.stats["stage1_between_N"] <= came["start_path_N"] * (1 + 1e-12)

@@ -162,6 +162,41 @@ def _refine(scenario, case, model, tr, F, nlp, force, label, rho1, sg, stats, lo
     return nlp, force, label, rho1, sg
 
 
+def _path_force(model, tr, F, rho1, samples: int) -> float:
+    """The largest force along the whole path (the poses and the segments between them)."""
+    t0 = time.perf_counter()
+    try:
+        return float(segment_peaks(model, tr, F, rho1, samples)[0].max())
+    finally:
+        _CHECK_TIME[0] += time.perf_counter() - t0
+
+
+def _lowest_path(scenario, case, model, tr, F, base, kept, candidates, stats):
+    """The refinement alone keeps the lowest path of its passes from the poses' best candidate; but
+    another verified candidate may have a lower path than all of them, with a higher force at the
+    poses (seen: a spiral of 81 poses, nothing held, a PPMP pass 313.2 N at the poses and 346.2 N
+    along the path, where the passes from the poses' 293.9 N ended at 362.6 N along the path). Then
+    the refinement runs from the candidate of lowest path too (``base``, the poses' NLP), and the
+    lower of the two is kept: the path is never above a verified start's or solution's."""
+    s = GlobalSettings.of(scenario)
+    nlp, force, label, rho1, sg = kept
+    mine = _path_force(model, tr, F, rho1, s.between_step_samples)
+    paths = [(_path_force(model, tr, F, c[2], s.between_step_samples), i) for i, c in enumerate(candidates)]
+    low, i = min(paths, default=(np.inf, None))
+    if not low < mine * (1 - 1e-9):
+        return kept
+    c = candidates[i]
+    first = stats.pop("segment_refine"), stats.pop("segment_refine_kept", None)
+    again = _refine(scenario, case, model, tr, F, base, c[0], c[1], c[2], c[3], stats, lowest_path=True)
+    theirs = _path_force(model, tr, F, again[3], s.between_step_samples)
+    stats["segment_refine_from"] = {"start": c[1], "start_path_N": low, "path_N": theirs, "poses_best_path_N": mine,
+                                    "poses_best_passes": first[0]}
+    if theirs < mine:
+        return again
+    stats["segment_refine"], stats["segment_refine_kept"] = first
+    return kept
+
+
 def _best_start(scenario, model, tr, F, nlp, candidates) -> float:
     """The best start's force measured at ``nlp``'s points too (stage 2's cap; inf if none passes)."""
     margin = GlobalSettings.of(scenario).guard_margin
@@ -291,8 +326,11 @@ def run_global(scenario, case, model, tr, F) -> Solution:
             # the sizes of the NLP kept, with its points (n_variables and n_constraints: the poses')
             stats["segments"].update(n_variables=nlp.n_w, n_constraints=nlp.n_g)
     elif s.segment_refine:
+        base = nlp
         nlp, force, label, rho1, sg = _refine(scenario, case, model, tr, F, nlp, force, label, rho1, sg, stats,
                                               lowest_path=True)
+        nlp, force, label, rho1, sg = _lowest_path(scenario, case, model, tr, F, base, (nlp, force, label, rho1, sg),
+                                                   candidates, stats)
         if nlp.n_segment_points:
             best_start = _best_start(scenario, model, tr, F, nlp, candidates)
         stats["segment_points"] = nlp.n_segment_points
