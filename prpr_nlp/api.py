@@ -18,6 +18,7 @@ from .io import folder, output_folder, yaml_file
 from .io import scenario as scenario_io
 from .io.files import write_case_csv, write_summary
 from .io.scenario import Scenario
+from .io.size import MAX_POSES, check_size
 from .methods.registry import METHODS
 from .reporting.report import write_report
 from .reporting.table1 import write_table1
@@ -166,27 +167,6 @@ def _select(scenario: Scenario, methods) -> list:
     if not chosen:
         raise ScenarioError("methods", "no case of the scenario uses these methods", ",".join(wanted))
     return chosen
-
-
-#: Poses a run takes without being asked (``max_poses``, ``--max-poses``): the seed scenario has 801.
-MAX_POSES = 20_000
-#: What an ``evaluate`` case needs per pose, measured (200,000 poses: 4.7 GB, 104 s); the
-#: optimising methods need more. Used for the estimate in the refusal.
-_BYTES_PER_POSE = 24_000
-_SECONDS_PER_POSE = 5.2e-4
-
-
-def check_size(scenario: Scenario, max_poses: int = MAX_POSES) -> None:
-    """Refuse, before anything runs, a trajectory of more than ``max_poses`` poses, with
-    an estimate of what one case of it would take."""
-    if isinstance(max_poses, bool) or not isinstance(max_poses, int) or max_poses < 2:
-        raise ScenarioError("max_poses", "must be an integer of at least 2", max_poses)
-    n = scenario.build_trajectory().n_poses
-    if n > max_poses:
-        gb, s = n * _BYTES_PER_POSE / 1e9, n * _SECONDS_PER_POSE
-        raise ScenarioError("trajectory", f"{n} poses exceed the limit of {max_poses} (one evaluate case alone "
-                                          f"needs about {gb:.1f} GB and {s:.0f} s, the optimising methods far "
-                                          f"more); raise the limit with --max-poses", n, show_value=False)
 
 
 def run(scenario: Scenario, out=None, methods=None, jobs: int = 1, progress=None, resume: bool = False, *,

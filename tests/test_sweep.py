@@ -393,3 +393,68 @@ def test_a_signal_while_the_local_cluster_starts_stops_the_sweep(tmp_path):
     while _processes(3, p.pid, zombies=False):  # the cluster's worker and nanny processes, by the sweep's session
         assert time.time() < deadline, f"left running: {_processes(3, p.pid, zombies=False)}"
         time.sleep(0.2)
+
+
+def test_resume_runs_again_a_point_whose_files_no_longer_bear_out_its_figures(tmp_path):
+    """As run --resume: an edited figure in a point's summary.json, or a cut CSV, and the point is run
+    again (before, both were kept: the edited figure went into sweep.csv as the lowest force)."""
+    f = write_yaml(tmp_path / "s.yaml", sweep_dict(vary={"manipulator.platform_side_m": [0.05, 0.06]},
+                                                   methods=["ppmp"]))
+    out = tmp_path / "out"
+    prpr_nlp.sweep(f, out, workers=1)
+    strip = lambda text: [line.rsplit(",", 1)[0] for line in text.splitlines()]  # but the wall times
+    before = strip((out / "sweep.csv").read_text())
+    a, b = (out / "points" / pid for pid in ("platform_side_m=0.05", "platform_side_m=0.06"))
+    doc = json.loads((a / "summary.json").read_text())
+    doc["cases"][0]["max_force_N"] = 1.0
+    (a / "summary.json").write_text(json.dumps(doc))
+    csv = b / json.loads((b / "summary.json").read_text())["cases"][1]["steps_csv"]
+    csv.write_text("".join(csv.read_text().splitlines(keepends=True)[:11]))
+    lines = []
+    prpr_nlp.sweep(f, out, workers=1, resume=True, progress=lines.append)
+    assert not any(line.startswith("resuming:") for line in lines), lines  # no point kept
+    assert strip((out / "sweep.csv").read_text()) == before
+
+
+def test_a_lost_task_is_run_again_on_resume():
+    """A task Dask gave up on or lost with its scheduler is a case whose worker died, as with run."""
+    from prpr_nlp.io.folder import WORKER_DIED
+    from prpr_nlp.sweep.engine import failed_case
+
+    case = load_sweep(sweep_dict()).points[0].scenario.cases[0]
+    r = failed_case(case, RuntimeError("the scheduler went away"))
+    assert r.status == WORKER_DIED and r.message == "RuntimeError: the scheduler went away" and not r.steps_csv
+
+
+@pytest.mark.parametrize("make,message", [
+    (lambda out: (out / "summary.json").write_text("{}"), r"out: is a run's results folder"),
+    (lambda out: (out / "sweep.json").write_text('{"hash": "another"}'), r"out: holds another sweep's results"),
+    (lambda out: (out / "points").write_text(""), r"out: points in the folder is not a folder"),
+    (lambda out: (out / "sweep.csv").mkdir(), r"out: sweep.csv in the folder is not a regular file"),
+])
+def test_a_sweep_folder_of_the_wrong_kind_is_refused_and_left_alone(tmp_path, make, message):
+    out = tmp_path / "out"
+    out.mkdir()
+    make(out)
+    before = sorted(p.name for p in out.iterdir())
+    with pytest.raises(ScenarioError, match=message):
+        prpr_nlp.sweep(sweep_dict(methods=["ppmp"]), out, workers=1)
+    assert sorted(p.name for p in out.iterdir()) == before
+
+
+def test_a_sweep_folder_in_use_an_empty_name_and_too_many_poses_are_refused(tmp_path):
+    from prpr_nlp.io.output_folder import FolderLock
+
+    out = tmp_path / "out"
+    lock = FolderLock(out, "out").acquire()
+    try:
+        with pytest.raises(ScenarioError, match="out: is in use by another run"):
+            prpr_nlp.sweep(sweep_dict(methods=["ppmp"]), out, workers=1)
+    finally:
+        lock.release()
+    for name in ("", " "):
+        with pytest.raises(ScenarioError, match="out: must name a folder"):
+            prpr_nlp.sweep(sweep_dict(methods=["ppmp"]), name, workers=1)
+    with pytest.raises(ScenarioError, match=r"points\[0\] \(poses=30000\): trajectory: 30000 poses exceed"):
+        prpr_nlp.sweep(sweep_dict(vary={"trajectory.poses": [30000]}, methods=["ppmp"]), tmp_path / "big", workers=1)
+    assert not (tmp_path / "big").exists()

@@ -31,18 +31,24 @@ def check_writable(out: Path, option: str) -> None:
         raise ScenarioError(option, f"cannot write into {nearest}", str(out))
     if nearest != out:
         return
-    for name in RESULT_FILES:
+    check_kinds(out, RESULT_FILES, RESULT_DIRS, option)
+    if not _can_create_in(out):
+        raise ScenarioError(option, f"cannot write into {out}", str(out))
+
+
+def check_kinds(out: Path, files, dirs, option: str) -> None:
+    """Each of ``files`` in ``out`` that exists is a regular file (no link), each of ``dirs`` a folder
+    (no link) that can be written into."""
+    for name in files:
         p = out / name
         if (p.exists() or p.is_symlink()) and (p.is_symlink() or not p.is_file()):
             raise ScenarioError(option, f"{name} in the folder is not a regular file", str(out))
-    for name in RESULT_DIRS:
+    for name in dirs:
         p = out / name
         if p.is_symlink() or (p.exists() and not p.is_dir()):
             raise ScenarioError(option, f"{name} in the folder is not a folder", str(out))
         if p.is_dir() and not _can_create_in(p):
             raise ScenarioError(option, f"cannot write into {p}", str(out))
-    if not _can_create_in(out):
-        raise ScenarioError(option, f"cannot write into {out}", str(out))
 
 
 def _can_create_in(folder: Path) -> bool:

@@ -32,6 +32,7 @@ from ..evaluation.run_result import RunResult
 from ..exceptions import PrprError, ResultsError, ScenarioError
 from ..io import folder, output_folder
 from ..io.files import write_case_csv, write_summary
+from ..io.size import check_size
 from ..reporting.report import write_report
 from ..reporting.table1 import write_table1
 from .results import SweepResult, read_manifest, write_manifest, write_markdown, write_tables
@@ -107,8 +108,9 @@ def dask_client(scheduler, workers, say):
         else:
             try:
                 client = distributed.Client(scheduler, timeout=CONNECT_TIMEOUT_S)
-            except (OSError, TimeoutError, ValueError) as exc:
-                raise ScenarioError("scheduler", f"cannot connect to the Dask scheduler ({exc})", scheduler) from None
+            except (OSError, TimeoutError, ValueError, TypeError) as exc:  # TypeError: tls:// without its security
+                raise ScenarioError("scheduler", f"cannot connect to the Dask scheduler ({type(exc).__name__}: "
+                                                 f"{' '.join(str(exc).split())[:120]})", scheduler) from None
             n = len(client.scheduler_info().get("workers", {}))
             say(f"connected to the Dask scheduler {scheduler} ({n} worker(s) now); dashboard: {client.dashboard_link}")
             share = None  # a remote worker's own cores (start workers with --nthreads 1)
@@ -121,10 +123,13 @@ def dask_client(scheduler, workers, say):
 
 
 def failed_case(case, exc: BaseException) -> CaseResult:
-    """The result of a task that did not return: a ``failed: ...`` status, no numbers, no CSV."""
+    """The result of a task that did not return (a method that raises returns a ``failed: ...`` case of
+    its own): Dask gave up on it (``KilledWorker``), or lost it with its scheduler
+    (``FutureCancelledError``). As ``run``'s worker that died: status :data:`~prpr_nlp.io.folder.WORKER_DIED`,
+    no numbers, no CSV, and ``--resume`` runs it again; the message names what Dask raised."""
     r = CaseResult.interrupted(case)
-    r.status = f"failed: {type(exc).__name__}"
-    r.message = " ".join(str(exc).split())[:300] or type(exc).__name__
+    r.status = folder.WORKER_DIED
+    r.message = (f"{type(exc).__name__}: " + " ".join(str(exc).split()))[:300]
     return r
 
 
@@ -171,9 +176,17 @@ def finished_points(out: Path, spec: SweepSpec) -> dict:
             run = folder.load_results(d)
         except ResultsError:
             continue
-        if run.scenario == json.loads(json.dumps(p.scenario.to_dict())) and all(
-                c.status != INTERRUPTED for c in run.cases):
-            done[p.id] = run
+        if run.scenario != json.loads(json.dumps(p.scenario.to_dict())):
+            continue
+        # as run --resume: every case of the point, each borne out by its CSV (an edited figure, a cut or
+        # altered CSV, a case left out, an interrupted or lost task: the point is run again)
+        try:
+            verified = folder.resumable(d, p.scenario)
+        except (ScenarioError, OSError, ValueError):
+            continue
+        if all(c.id in verified for c in p.scenario.cases) and all(
+                c.status not in (INTERRUPTED, folder.WORKER_DIED) for c in run.cases):
+            done[p.id] = RunResult(scenario=run.scenario, cases=[verified[c.id] for c in p.scenario.cases], out=d)
     return done
 
 
@@ -259,10 +272,47 @@ def sweep(source, out, scheduler=None, workers=None, resume=False, progress=None
         raise ScenarioError("workers", "applies to the local cluster only, not with a scheduler", workers)
     if scheduler is not None and (not isinstance(scheduler, str) or not scheduler):
         raise ScenarioError("scheduler", "must be a Dask scheduler address such as tcp://host:8786", scheduler)
+    if not str(out).strip():
+        raise ScenarioError("resume" if resume else "out", "must name a folder", str(out))
     out = Path(out)
-    output_folder.check_writable(out, "resume" if resume else "out")
+    check_sweep_folder(out, spec, resume)
+    for i, p in enumerate(spec.points):
+        check_size(p.scenario, how="", key=f"points[{i}] ({p.id}): trajectory")
     distributed_module()
     say = progress or (lambda text: None)
+    lock = output_folder.FolderLock(out, "resume" if resume else "out").acquire()
+    try:
+        return _sweep_locked(spec, out, scheduler, workers, resume, say)
+    finally:
+        lock.release(remove_created=True)
+
+
+#: What a sweep writes in its folder: files, then folders.
+SWEEP_FILES, SWEEP_DIRS = ("sweep.json", "sweep.csv", "sweep.md"), ("points", "figures")
+
+
+def check_sweep_folder(out: Path, spec: SweepSpec, resume: bool) -> None:
+    """Before anything runs: ``out`` can be a sweep folder (as ``run``'s folder check), its entries of the
+    right kind, and it is not a run's results folder nor, without ``resume``, another sweep's."""
+    option = "resume" if resume else "out"
+    output_folder.check_writable(out, option)
+    if not out.is_dir():
+        return
+    output_folder.check_kinds(out, SWEEP_FILES, SWEEP_DIRS, option)
+    if (out / "summary.json").exists() or (out / "cases").exists():
+        raise ScenarioError(option, "is a run's results folder (summary.json, cases/), not a sweep's; use another "
+                                    "--out", str(out))
+    if not resume and (out / "sweep.json").exists():
+        try:
+            other = read_manifest(out).get("hash")
+        except ResultsError:
+            other = None
+        if other != spec.hash:
+            raise ScenarioError(option, "holds another sweep's results (its sweep.json differs); use another --out, "
+                                        "or --resume with that sweep", str(out))
+
+
+def _sweep_locked(spec, out, scheduler, workers, resume, say) -> SweepResult:
     done = finished_points(out, spec) if resume else {}
     result = SweepResult(spec=spec, out=out, points=dict(done))
     if done:
