@@ -458,3 +458,41 @@ def test_a_sweep_folder_in_use_an_empty_name_and_too_many_poses_are_refused(tmp_
     with pytest.raises(ScenarioError, match=r"points\[0\] \(poses=30000\): trajectory: 30000 poses exceed"):
         prpr_nlp.sweep(sweep_dict(vary={"trajectory.poses": [30000]}, methods=["ppmp"]), tmp_path / "big", workers=1)
     assert not (tmp_path / "big").exists()
+
+
+@pytest.fixture(scope="module")
+def finished_sweep(tmp_path_factory):
+    out = tmp_path_factory.mktemp("finished") / "out"
+    prpr_nlp.sweep(sweep_dict(vary={"manipulator.platform_side_m": [0.05, 0.06]}, methods=["ppmp"]), out, workers=1)
+    return out
+
+
+def _csv_edit(f):
+    def edit(out):
+        lines = (out / "sweep.csv").read_text().splitlines()
+        (out / "sweep.csv").write_text("\n".join(f(lines)) + "\n")
+    return edit
+
+
+@pytest.mark.parametrize("damage", [
+    lambda out: (out / "sweep.csv").write_text(""),
+    lambda out: (out / "sweep.csv").write_text("garbage,here\n1,2\n"),
+    lambda out: (out / "sweep.csv").write_bytes(b"\xff\xfe\x00bad"),
+    _csv_edit(lambda ls: [ls[0], ls[1].replace(",ok,", ",ok,extra,")] + ls[2:]),
+    _csv_edit(lambda ls: [ls[0], ",".join("many" if name == "max_force_N" else v for name, v in
+                                          zip(ls[0].split(","), ls[1].split(",")))] + ls[2:]),
+    _csv_edit(lambda ls: [ls[0], "no_such_point" + ls[1][ls[1].index(","):]] + ls[2:]),
+    lambda out: (out / "sweep.json").write_text(json.dumps(
+        json.loads((out / "sweep.json").read_text()) | {"points": [{"id": 5}]})),
+])
+def test_plot_of_a_damaged_sweep_folder_is_one_line_and_leaves_its_files(tmp_path, finished_sweep, capsys, damage):
+    import shutil
+
+    out = tmp_path / "out"
+    shutil.copytree(finished_sweep, out)
+    damage(out)
+    md = (out / "sweep.md").read_text()
+    assert main(["plot", str(out), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and err.count("\n") == 1 and "Traceback" not in err, err
+    assert (out / "sweep.md").read_text() == md

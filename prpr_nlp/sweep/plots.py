@@ -16,7 +16,7 @@ from pathlib import Path
 from ..exceptions import ResultsError
 from ..io.files import atomic_path
 from ..model.combinations import DOKR_COMBINATIONS, fixed_tag
-from .results import best_cases, read_manifest, read_table, value_text, write_markdown
+from .results import best_cases, read_tables, value_text, write_markdown
 from .spec import _short
 
 FORMATS = ("png", "pdf")
@@ -123,7 +123,7 @@ def plot_sweep(out, fmt: str = "png") -> list[Path]:
     if fmt not in FORMATS:
         raise ResultsError("format", f"must be one of {', '.join(FORMATS)}", fmt)
     out = Path(out)
-    manifest, table = read_manifest(out), read_table(out)
+    manifest, table = read_tables(out)
     fig_dir = out / "figures"
     files = []
     leaves = [k.rsplit(".", 1)[-1] for k in manifest["keys"]]

@@ -148,6 +148,11 @@ def read_manifest(out) -> dict:
         raise ResultsError("sweep", f"cannot read sweep.json ({exc})", str(f)) from None
     if not isinstance(doc, dict) or not {"name", "hash", "mode", "keys", "points"} <= set(doc):
         raise ResultsError("sweep", "sweep.json lacks name, hash, mode, keys or points", str(f))
+    keys, points = doc["keys"], doc["points"]
+    if not (isinstance(keys, list) and all(isinstance(k, str) for k in keys) and isinstance(points, list)
+            and all(isinstance(p, dict) and isinstance(p.get("id"), str) and isinstance(p.get("values"), dict)
+                    and set(keys) <= set(p["values"]) for p in points)):
+        raise ResultsError("sweep", "sweep.json's keys or points are malformed", str(f))
     return doc
 
 
@@ -155,15 +160,34 @@ def read_table(out) -> list[dict]:
     """``DIR/sweep.csv`` back as dicts (numbers as floats, empty cells as None)."""
     f = Path(out) / "sweep.csv"
     try:
-        with open(f, newline="") as fh:
-            table = list(csv.DictReader(fh))
-    except OSError as exc:
-        raise ResultsError("sweep", f"cannot read sweep.csv ({exc.strerror or exc})", str(f)) from None
-    for r in table:
-        for k in ("max_force_N", "max_force_between_steps_N", "energy_J", "wall_s"):
-            r[k] = float(r[k]) if r.get(k) not in (None, "") else None
-        r["singularity_crossings"] = int(r["singularity_crossings"] or 0)
+        with open(f, newline="", encoding="utf-8") as fh:
+            reader = csv.DictReader(fh)
+            table, header = list(reader), reader.fieldnames or []
+    except (OSError, UnicodeDecodeError, csv.Error) as exc:
+        raise ResultsError("sweep", f"cannot read sweep.csv ({getattr(exc, 'strerror', None) or exc})",
+                           str(f)) from None
+    if not {"point", *CASE_COLUMNS} <= set(header):
+        raise ResultsError("sweep", "sweep.csv lacks the columns point, " + ", ".join(CASE_COLUMNS), str(f))
+    for j, r in enumerate(table, start=2):
+        try:
+            if None in r or any(r[k] is None for k in header):
+                raise ValueError("a row of another length")
+            for k in ("max_force_N", "max_force_between_steps_N", "energy_J", "wall_s"):
+                r[k] = float(r[k]) if r.get(k) not in (None, "") else None
+            r["singularity_crossings"] = int(r["singularity_crossings"] or 0)
+        except ValueError as exc:
+            raise ResultsError("sweep", f"sweep.csv line {j} is malformed ({exc})", str(f)) from None
     return table
+
+
+def read_tables(out) -> tuple:
+    """``(sweep.json, sweep.csv)`` of a sweep folder, each row's point one that sweep.json lists."""
+    manifest, table = read_manifest(out), read_table(out)
+    known = {p["id"] for p in manifest["points"]}
+    stray = next((r["point"] for r in table if r["point"] not in known), None)
+    if stray is not None:
+        raise ResultsError("sweep", "sweep.csv has a row of a point sweep.json does not list", stray)
+    return manifest, table
 
 
 def write_tables(out, spec, points: dict, figures=None) -> None:
@@ -178,7 +202,11 @@ def write_markdown(out, figures=None) -> None:
     if figures is None:
         fig_dir = out / "figures"
         figures = sorted(fig_dir.glob("sweep_*.*")) if fig_dir.is_dir() else []
-    atomic_write_text(out / "sweep.md", sweep_markdown(read_manifest(out), read_table(out), figures))
+    manifest, table = read_tables(out)
+    try:
+        atomic_write_text(out / "sweep.md", sweep_markdown(manifest, table, figures))
+    except OSError as exc:
+        raise ResultsError("sweep", f"cannot write sweep.md ({exc.strerror or exc})", str(out / "sweep.md")) from None
 
 
 def load_point(out, point_id: str) -> RunResult:
