@@ -496,3 +496,21 @@ def test_plot_of_a_damaged_sweep_folder_is_one_line_and_leaves_its_files(tmp_pat
     err = capsys.readouterr().err
     assert err.startswith("error: ") and err.count("\n") == 1 and "Traceback" not in err, err
     assert (out / "sweep.md").read_text() == md
+
+
+def test_a_port_that_never_answers_is_given_up_in_bounded_time(tmp_path, monkeypatch):
+    """A listener that accepts and never speaks Dask's protocol held the client's handshake for minutes;
+    now the sweep gives up a few seconds after its connect timeout, one line, nothing written."""
+    import socket as sock
+
+    from prpr_nlp.sweep import engine
+
+    monkeypatch.setattr(engine, "CONNECT_TIMEOUT_S", 1)
+    with sock.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen(5)
+        t0 = time.time()
+        with pytest.raises(ScenarioError, match="scheduler: cannot connect to the Dask scheduler"):
+            prpr_nlp.sweep(sweep_dict(methods=["ppmp"]), tmp_path / "o", scheduler=f"tcp://127.0.0.1:{s.getsockname()[1]}")
+        assert time.time() - t0 < 30
+    assert not (tmp_path / "o").exists()

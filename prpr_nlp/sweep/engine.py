@@ -83,6 +83,28 @@ def _workers_ignore_ctrl_c():
         signal.signal(signal.SIGINT, previous)
 
 
+def _connect(distributed, scheduler):
+    """``distributed.Client(scheduler)``, given up after :data:`CONNECT_TIMEOUT_S` and a few seconds more even
+    where Dask's own timeout does not hold: a port that accepts and never answers (seen: an HTTP server, a bare
+    listener) held the client's handshake for minutes. The connecting thread is then left behind (a daemon)."""
+    box = {}
+
+    def connect():
+        try:
+            box["client"] = distributed.Client(scheduler, timeout=CONNECT_TIMEOUT_S)
+        except BaseException as exc:  # handed to the caller's thread
+            box["error"] = exc
+
+    t = threading.Thread(target=connect, name="prpr-dask-connect", daemon=True)
+    t.start()
+    t.join(CONNECT_TIMEOUT_S + 5)
+    if t.is_alive():
+        raise TimeoutError(f"no answer within {CONNECT_TIMEOUT_S + 5} s")
+    if "error" in box:
+        raise box["error"]
+    return box["client"]
+
+
 @contextmanager
 def dask_client(scheduler, workers, say):
     """``(client, threads per task)``: a local cluster started here, or a running scheduler's.
@@ -107,7 +129,7 @@ def dask_client(scheduler, workers, say):
             share = max(1, (os.cpu_count() or 1) // n)
         else:
             try:
-                client = distributed.Client(scheduler, timeout=CONNECT_TIMEOUT_S)
+                client = _connect(distributed, scheduler)
             except (OSError, TimeoutError, ValueError, TypeError) as exc:  # TypeError: tls:// without its security
                 raise ScenarioError("scheduler", f"cannot connect to the Dask scheduler ({type(exc).__name__}: "
                                                  f"{' '.join(str(exc).split())[:120]})", scheduler) from None
