@@ -792,3 +792,34 @@ def test_the_path_is_never_above_a_verified_candidates_path():
     came = glob.stats["segment_refine_from"]
     assert came["path_N"] <= came["start_path_N"] * (1 + 1e-12) < came["poses_best_path_N"]
     assert glob.stats["stage1_between_N"] <= came["start_path_N"] * (1 + 1e-12)
+
+
+def test_a_refinement_pass_that_fails_is_solved_again_with_the_adaptive_update(monkeypatch):
+    """A refinement pass IPOPT does not finish (its monotone update) is solved again with the adaptive
+    one, as stage 1's starts are; before, the refinement stopped there and kept the last solution
+    (configs/spiral_opposite.yaml, 31 held: 2.6 % above its poses along the path, now 0.0 %)."""
+    import prpr_nlp
+    from prpr_nlp.methods import whole_trajectory as wt
+
+    solve = wt.WholeTrajectoryNLP.solve
+    calls = []
+
+    def flaky(self, *a, **k):
+        r, t, st = solve(self, *a, **k)
+        if self.n_segment_points and k.get("monotone", True) and k.get("stage", 0) == 0:
+            calls.append("monotone")
+            st = dict(st, success=False, return_status="Maximum_Iterations_Exceeded")
+        elif self.n_segment_points and k.get("stage", 0) == 0:
+            calls.append("adaptive")
+        return r, t, st
+
+    monkeypatch.setattr(wt.WholeTrajectoryNLP, "solve", flaky)
+    sc = prpr_nlp.load_scenario(spiral_dict(101), solver={"lower_bound": False, "second_stage": "none",
+                                                           "segment_refine": 6})
+    res = prpr_nlp.solve(sc, "global", [])
+    passes = res.stats["segment_refine"]
+    assert calls[:2] == ["monotone", "adaptive"] and passes, (calls, passes)
+    first = passes[0]
+    assert first["monotone"]["ipopt"] == "Maximum_Iterations_Exceeded"
+    assert first.get("update") == "adaptive" or "adaptive" in first
+    assert res.ok

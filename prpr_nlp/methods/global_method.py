@@ -138,8 +138,21 @@ def _refine(scenario, case, model, tr, F, nlp, force, label, rho1, sg, stats, lo
         nlp2 = _build(scenario, case, model, tr, F, (np.concatenate([k, pending[0]]), np.concatenate([uu, pending[1]])))
         r, _, st = nlp2.solve(rho1, sg, stage=0, warm=True, monotone=True)
         res = _check(model, tr, F, r, scenario, margin, _points(nlp2))
-        entry.update(_record(st, res), build_s=nlp2.build_s, points=nlp2.n_segment_points)
         stats["stage1_solve_s"] += st["solve_s"]
+        if not st["success"] and not st["multipliers_diverging"]:
+            # as stage 1's starts: again with IPOPT's adaptive update, kept if it converges to a verified
+            # solution (configs/spiral_opposite.yaml, 31 held: the first pass ran out of its 500 iterations,
+            # and the poses' optimum was kept, 2.6 % above its poses along the path)
+            r2, _, st2 = nlp2.solve(rho1, sg, stage=0, warm=True, monotone=False)
+            res2 = _check(model, tr, F, r2, scenario, margin, _points(nlp2))
+            stats["stage1_solve_s"] += st2["solve_s"]
+            entry["monotone"] = _record(st, res)
+            if st2["success"] and res2 is not None:
+                r, st, res = r2, st2, res2
+                entry["update"] = "adaptive"
+            else:
+                entry["adaptive"] = _record(st2, res2)
+        entry.update(_record(st, res), build_s=nlp2.build_s, points=nlp2.n_segment_points)
         if res is None and st["success"]:
             # the solve changed the sign of det(J2) on a segment without points (201 poses of the seed,
             # 21 held: the segment next to the one pinned): the next pass, from the last verified
