@@ -820,6 +820,5 @@ def test_a_refinement_pass_that_fails_is_solved_again_with_the_adaptive_update(m
     passes = res.stats["segment_refine"]
     assert calls[:2] == ["monotone", "adaptive"] and passes, (calls, passes)
     first = passes[0]
-    assert first["monotone"]["ipopt"] == "Maximum_Iterations_Exceeded"
-    assert first.get("update") == "adaptive" or "adaptive" in first
-    assert res.ok
+    assert first["monotone"]["ipopt"] == "Maximum_Iterations_Exceeded" and first["update"] == "adaptive"
+    assert len(passes) > 1 and res.ok  # the refinement went on from the retried pass

@@ -416,18 +416,33 @@ def test_resume_runs_again_a_point_whose_files_no_longer_bear_out_its_figures(tm
     assert strip((out / "sweep.csv").read_text()) == before
 
 
-def test_a_lost_task_is_run_again_on_resume():
-    """A task Dask gave up on or lost with its scheduler is a case whose worker died, as with run."""
+def test_a_task_dask_lost_is_a_case_whose_worker_died_and_another_failure_is_kept():
+    """A task Dask gave up on (KilledWorker) or lost with its scheduler (FutureCancelledError) is a case whose
+    worker died, as with run (resume runs it again: verified_case never keeps one); a task that raised is
+    ``failed: <error>``, repeatable."""
+    from distributed import KilledWorker
+    from distributed.client import FutureCancelledError
+
     from prpr_nlp.io.folder import WORKER_DIED
     from prpr_nlp.sweep.engine import failed_case
 
     case = load_sweep(sweep_dict()).points[0].scenario.cases[0]
-    r = failed_case(case, RuntimeError("the scheduler went away"))
-    assert r.status == WORKER_DIED and r.message == "RuntimeError: the scheduler went away" and not r.steps_csv
+    from types import SimpleNamespace
+
+    lost = (KilledWorker("prpr-x", SimpleNamespace(address="tcp://w"), 3),
+            FutureCancelledError("prpr-x", "scheduler-connection-lost"))
+    for exc in lost:
+        r = failed_case(case, exc)
+        assert r.status == WORKER_DIED and r.message.startswith(type(exc).__name__ + ": ") and not r.steps_csv
+    r = failed_case(case, ModuleNotFoundError("No module named 'prpr_nlp'"))
+    assert r.status == "failed: ModuleNotFoundError" and "prpr_nlp" in r.message
 
 
 @pytest.mark.parametrize("make,message", [
     (lambda out: (out / "summary.json").write_text("{}"), r"out: is a run's results folder"),
+    (lambda out: (out / "sweep.json").write_text(json.dumps({"name": "t", "hash": "another", "mode": "product",
+                                                             "keys": [], "points": []})),
+     r"out: holds another sweep's results"),
     (lambda out: (out / "sweep.json").write_text('{"hash": "another"}'), r"out: holds another sweep's results"),
     (lambda out: (out / "points").write_text(""), r"out: points in the folder is not a folder"),
     (lambda out: (out / "sweep.csv").mkdir(), r"out: sweep.csv in the folder is not a regular file"),

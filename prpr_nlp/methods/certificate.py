@@ -57,7 +57,7 @@ def _spread_infeasible(order, n_inf: int):
     much the same part of a box, and one that no pose excludes whole stays open however many of them
     are bounded. Poses far apart exclude different parts. Seed, all three held, sign -1, 500 boxes:
     201.12 N not closed by index (the figure 173.43 N, 55 % below the result); spread, closed at
-    217 boxes, 386.62 N (docs/whole_trajectory_evidence.md, section 23)."""
+    209 boxes, 386.62 N (docs/whole_trajectory_evidence.md, section 23)."""
     if n_inf > 1:
         head = order[:n_inf].copy()
         order = order.copy()
@@ -104,7 +104,7 @@ def certified_bound(model, tr, F, fixed, stroke, margin, sign, coarse, tol=TOL, 
         for j, (hb, h_c) in enumerate(zip(hbs, h_cs)):
             vals = pose_values(model, tr, F, fixed, stroke, margin, coarse, h_c, sign, coarse_tab,
                                (at_h, j * len(held)))
-            order = _spread_infeasible(np.argsort(-vals, kind="stable"), int(np.isinf(vals).sum()))
+            order = _spread_infeasible(np.argsort(-vals, kind="stable"), int(np.isposinf(vals).sum()))
             # poses in decreasing grid value, while one may still raise the box's bound: a pose's own
             # bound is at most its grid value (a value of a point), so one below the bound cannot
             finest = not held or max(b - a for a, b in hb) <= 1  # a cell: every pose that may raise it

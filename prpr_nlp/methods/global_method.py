@@ -139,15 +139,15 @@ def _refine(scenario, case, model, tr, F, nlp, force, label, rho1, sg, stats, lo
         r, _, st = nlp2.solve(rho1, sg, stage=0, warm=True, monotone=True)
         res = _check(model, tr, F, r, scenario, margin, _points(nlp2))
         stats["stage1_solve_s"] += st["solve_s"]
-        if not st["success"] and not st["multipliers_diverging"]:
+        if not st["success"] and not st["multipliers_diverging"] and st["return_status"] != "Maximum_WallTime_Exceeded":
             # as stage 1's starts: again with IPOPT's adaptive update, kept if it converges to a verified
             # solution (configs/spiral_opposite.yaml, 31 held: the first pass ran out of its 500 iterations,
             # and the poses' optimum was kept, 2.6 % above its poses along the path)
             r2, _, st2 = nlp2.solve(rho1, sg, stage=0, warm=True, monotone=False)
             res2 = _check(model, tr, F, r2, scenario, margin, _points(nlp2))
             stats["stage1_solve_s"] += st2["solve_s"]
-            entry["monotone"] = _record(st, res)
             if st2["success"] and res2 is not None:
+                entry["monotone"] = _record(st, res)
                 r, st, res = r2, st2, res2
                 entry["update"] = "adaptive"
             else:
@@ -189,8 +189,9 @@ def _lowest_path(scenario, case, model, tr, F, base, kept, candidates, stats):
     another verified candidate may have a lower path than all of them, with a higher force at the
     poses (seen: a spiral of 81 poses, nothing held, a PPMP pass 313.2 N at the poses and 346.2 N
     along the path, where the passes from the poses' 293.9 N ended at 362.6 N along the path). Then
-    the refinement runs from the candidate of lowest path too (``base``, the poses' NLP), and the
-    lower of the two is kept: the path is never above a verified start's or solution's."""
+    the refinement runs from the candidate of lowest path too (``base``, the poses' NLP), and its
+    result is kept: the refinement keeps the lowest of its passes and its start, so stage 1's path is
+    never above a verified start's or solution's."""
     s = GlobalSettings.of(scenario)
     nlp, force, label, rho1, sg = kept
     mine = _path_force(model, tr, F, rho1, s.between_step_samples)
@@ -200,14 +201,13 @@ def _lowest_path(scenario, case, model, tr, F, base, kept, candidates, stats):
         return kept
     c = candidates[i]
     first = stats.pop("segment_refine"), stats.pop("segment_refine_kept", None)
+    # its passes start from the candidate itself, kept if none is lower: the path is at most low < mine
     again = _refine(scenario, case, model, tr, F, base, c[0], c[1], c[2], c[3], stats, lowest_path=True)
-    theirs = _path_force(model, tr, F, again[3], s.between_step_samples)
-    stats["segment_refine_from"] = {"start": c[1], "start_path_N": low, "path_N": theirs, "poses_best_path_N": mine,
-                                    "poses_best_passes": first[0]}
-    if theirs < mine:
-        return again
-    stats["segment_refine"], stats["segment_refine_kept"] = first
-    return kept
+    stats["segment_refine_from"] = {"start": c[1], "start_path_N": low,
+                                    "path_N": _path_force(model, tr, F, again[3], s.between_step_samples),
+                                    "poses_best_path_N": mine, "poses_best_passes": first[0],
+                                    "poses_best_kept": first[1]}
+    return again
 
 
 def _best_start(scenario, model, tr, F, nlp, candidates) -> float:

@@ -7,8 +7,9 @@ task is one case of one point; the results are gathered as they complete, and a
 point's folder ``DIR/points/<point-id>/`` is written, atomically, as soon as all its
 cases are in: the same files ``run`` writes, from the same numbers.
 
-Faults: a task that raises (or that Dask gives up on after workers died running it)
-becomes a case with a ``failed: ...`` status and the sweep goes on; a worker lost
+Faults: a task that raises becomes a case with a ``failed: ...`` status, one that Dask gives up on
+after workers died running it or loses with its scheduler a case whose worker died (run again on
+resume), and the sweep goes on; a worker lost
 mid-task has its tasks rerun elsewhere by Dask. Ctrl-C or SIGTERM cancels what is
 queued, keeps the finished points and raises :class:`SweepInterrupted`.
 """
@@ -86,19 +87,26 @@ def _workers_ignore_ctrl_c():
 def _connect(distributed, scheduler):
     """``distributed.Client(scheduler)``, given up after :data:`CONNECT_TIMEOUT_S` and a few seconds more even
     where Dask's own timeout does not hold: a port that accepts and never answers (seen: an HTTP server, a bare
-    listener) held the client's handshake for minutes. The connecting thread is then left behind (a daemon)."""
-    box = {}
+    listener) held the client's handshake for minutes. The connecting thread is then left behind (a daemon),
+    and closes the client should it connect after all (closed, it is no longer Dask's default client). It must
+    be the default while the sweep runs: Dask's futures look it up (``as_completed``)."""
+    box, given_up = {}, threading.Event()
 
     def connect():
         try:
-            box["client"] = distributed.Client(scheduler, timeout=CONNECT_TIMEOUT_S)
+            client = distributed.Client(scheduler, timeout=CONNECT_TIMEOUT_S)
         except BaseException as exc:  # handed to the caller's thread
             box["error"] = exc
+            return
+        box["client"] = client
+        if given_up.is_set():
+            client.close()
 
     t = threading.Thread(target=connect, name="prpr-dask-connect", daemon=True)
     t.start()
     t.join(CONNECT_TIMEOUT_S + 5)
     if t.is_alive():
+        given_up.set()
         raise TimeoutError(f"no answer within {CONNECT_TIMEOUT_S + 5} s")
     if "error" in box:
         raise box["error"]
@@ -146,11 +154,18 @@ def dask_client(scheduler, workers, say):
 
 def failed_case(case, exc: BaseException) -> CaseResult:
     """The result of a task that did not return (a method that raises returns a ``failed: ...`` case of
-    its own): Dask gave up on it (``KilledWorker``), or lost it with its scheduler
-    (``FutureCancelledError``). As ``run``'s worker that died: status :data:`~prpr_nlp.io.folder.WORKER_DIED`,
-    no numbers, no CSV, and ``--resume`` runs it again; the message names what Dask raised."""
+    its own). Dask gave up on it (``KilledWorker``) or lost it with its scheduler (a ``CancelledError``,
+    ``FutureCancelledError``): as ``run``'s worker that died, status :data:`~prpr_nlp.io.folder.WORKER_DIED`,
+    and ``--resume`` runs it again. Anything else (the task itself raised: a worker without the package, a
+    result that does not pickle) is ``failed: <error>``, repeatable, kept. No numbers, no CSV; the message
+    names what was raised."""
+    from concurrent.futures import CancelledError
+
+    from distributed import KilledWorker
+
     r = CaseResult.interrupted(case)
-    r.status = folder.WORKER_DIED
+    lost = isinstance(exc, (KilledWorker, CancelledError))
+    r.status = folder.WORKER_DIED if lost else f"failed: {type(exc).__name__}"
     r.message = (f"{type(exc).__name__}: " + " ".join(str(exc).split()))[:300]
     return r
 
@@ -284,6 +299,8 @@ def sweep(source, out, scheduler=None, workers=None, resume=False, progress=None
         A bad sweep file, point or option, before anything is written.
     PrprError
         Dask's distributed scheduler is not installed.
+    ResultsError
+        The sweep's tables cannot be written or read back (``sweep.md``, ``sweep.csv``).
     SweepInterrupted
         Ctrl-C or SIGTERM; ``.result`` holds the finished points (also in ``out``).
     """
