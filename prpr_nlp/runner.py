@@ -20,7 +20,7 @@ import time
 import numpy as np
 
 from . import interrupt
-from .evaluation.case_result import CaseResult, Solution, build_case_result
+from .evaluation.case_result import WORKER_DIED, CaseResult, Solution, build_case_result
 from .methods import registry
 from .methods import threads as threads_mod
 from .model import Model
@@ -64,8 +64,6 @@ def _watch_parent(parent: int) -> None:
             os._exit(1)
 
 
-#: Status of a case whose worker process died before it returned (a resume runs it again).
-WORKER_DIED = "failed: its worker process died"
 
 
 def worker_died(scenario, case, tr, F) -> CaseResult:

@@ -26,6 +26,8 @@ SUMMARY_FIELDS = (
 
 #: Status of a case that an interrupted run did not finish.
 INTERRUPTED = "interrupted"
+#: Status of a case whose worker process died before it returned (a resume runs it again).
+WORKER_DIED = "failed: its worker process died"
 
 
 class Status(str, Enum):

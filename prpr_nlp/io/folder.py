@@ -12,7 +12,7 @@ import re
 
 import numpy as np
 
-from ..evaluation.case_result import INTERRUPTED, SUMMARY_FIELDS, CaseResult, case_constraints
+from ..evaluation.case_result import INTERRUPTED, SUMMARY_FIELDS, WORKER_DIED, CaseResult, case_constraints
 from ..evaluation.feasibility import feasibility_violation
 from ..evaluation.metrics import (
     CSV_COLUMNS,
@@ -29,8 +29,6 @@ from ..model import Geometry, Model
 from ..model.frame import solved_inputs
 from .files import read_steps_csv
 
-#: A case whose worker process died: not finished, a resume runs it again (as prpr_nlp.runner.WORKER_DIED).
-WORKER_DIED = "failed: its worker process died"
 #: The entries a run writes into its folder (and only these, with the lock file).
 RESULT_FILES = ("summary.json", "summary.csv", "table1.md", "report.md")
 RESULT_DIRS = ("cases", "figures")

@@ -28,7 +28,7 @@ import time
 import uuid
 
 from .. import interrupt
-from ..evaluation.case_result import INTERRUPTED, CaseResult, Status
+from ..evaluation.case_result import INTERRUPTED, WORKER_DIED, CaseResult, Status
 from ..evaluation.run_result import RunResult
 from ..exceptions import PrprError, ResultsError, ScenarioError
 from ..io import folder, output_folder
@@ -155,17 +155,17 @@ def dask_client(scheduler, workers, say):
 def failed_case(case, exc: BaseException) -> CaseResult:
     """The result of a task that did not return (a method that raises returns a ``failed: ...`` case of
     its own). Dask gave up on it (``KilledWorker``) or lost it with its scheduler (a ``CancelledError``,
-    ``FutureCancelledError``): as ``run``'s worker that died, status :data:`~prpr_nlp.io.folder.WORKER_DIED`,
-    and ``--resume`` runs it again. Anything else (the task itself raised: a worker without the package, a
-    result that does not pickle) is ``failed: <error>``, repeatable, kept. No numbers, no CSV; the message
-    names what was raised."""
+    ``FutureCancelledError``): as ``run``'s worker that died, status
+    :data:`~prpr_nlp.evaluation.case_result.WORKER_DIED`, and ``--resume`` runs it again. Anything else
+    (the task itself raised: a worker without the package, a result that does not pickle) is
+    ``failed: <error>``, repeatable, kept. No numbers, no CSV; the message names what was raised."""
     from concurrent.futures import CancelledError
 
     from distributed import KilledWorker
 
     r = CaseResult.interrupted(case)
     lost = isinstance(exc, (KilledWorker, CancelledError))
-    r.status = folder.WORKER_DIED if lost else f"failed: {type(exc).__name__}"
+    r.status = WORKER_DIED if lost else f"failed: {type(exc).__name__}"
     r.message = (f"{type(exc).__name__}: " + " ".join(str(exc).split()))[:300]
     return r
 
@@ -222,7 +222,7 @@ def finished_points(out: Path, spec: SweepSpec) -> dict:
         except (ScenarioError, OSError, ValueError):
             continue
         if all(c.id in verified for c in p.scenario.cases) and all(
-                c.status not in (INTERRUPTED, folder.WORKER_DIED) for c in run.cases):
+                c.status not in (INTERRUPTED, WORKER_DIED) for c in run.cases):
             done[p.id] = RunResult(scenario=run.scenario, cases=[verified[c.id] for c in p.scenario.cases], out=d)
     return done
 
