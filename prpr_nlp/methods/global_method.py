@@ -195,7 +195,9 @@ def _lowest_path(scenario, case, model, tr, F, base, kept, candidates, stats):
     s = GlobalSettings.of(scenario)
     nlp, force, label, rho1, sg = kept
     mine = _path_force(model, tr, F, rho1, s.between_step_samples)
-    paths = [(_path_force(model, tr, F, c[2], s.between_step_samples), i) for i, c in enumerate(candidates)]
+    # a path is never below its own force at the poses (c[0]): only a candidate below ``mine`` there may win
+    paths = [(_path_force(model, tr, F, c[2], s.between_step_samples), i) for i, c in enumerate(candidates)
+             if c[0] < mine * (1 - 1e-9)]
     low, i = min(paths, default=(np.inf, None))
     if not low < mine * (1 - 1e-9):
         return kept
