@@ -18,6 +18,6 @@ def _stop_while_starting(signum, frame):
 for _sig in (signal.SIGINT, signal.SIGTERM):
     signal.signal(_sig, _stop_while_starting)
 
-from .cli import main  # noqa: E402
+from .cli import exit_process, main  # noqa: E402
 
-sys.exit(main(process=True))
+exit_process(main(process=True))

@@ -242,6 +242,22 @@ def main(argv=None, process: bool = False) -> int:
         return 2
 
 
+def exit_process(code: int):
+    """End the process with ``code``. After an interrupt (130) the exit handlers run and the process ends
+    at once: a KeyboardInterrupt that passed through C code running Python (an extension module's import,
+    numpy's or CasADi's, while the command loads them) marks the interpreter, which then ends by raising
+    SIGINT on itself (status -2) whatever the command returned. Seen: a signal 0.1 to 0.5 s into a run, 4
+    times in 72 (tests/test_hostile.py, test_a_signal_while_the_command_starts_is_130_without_a_traceback)."""
+    if code != 130:
+        sys.exit(code)
+    import atexit
+
+    atexit._run_exitfuncs()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(130)
+
+
 def entry() -> int:
     """The ``prpr-nlp`` script: :func:`main` as the process's own entry."""
-    return main(process=True)
+    exit_process(main(process=True))
