@@ -81,6 +81,8 @@ solver:
   segment_refine: 6             # global: passes adding points at each segment's peak above t (also alone):
                                 #   the force bounded along the whole path; 0: at the poses only, the paper's
   segment_tol: 0.002            # global: the relative excess a segment may have before it is refined
+  segment_dp_grid_m: 0.010      # global: cell of the DP that charges an interior point a segment, a start
+                                #   of the refinement where bounding the path cost force
   lower_bound: true             # global: the problem without coupling between poses, in the stats
   bound_grid_m: 0.002           # global: its fine grid of the held lengths, around the DP grid's best points
   certify_bound: true           # global: prove a lower bound of it (lower_bound_N; false: none claimed)

@@ -125,6 +125,11 @@ BAD = [
     ("main grid too fine", (("solver", "dp_grid_m"), 0.003),
      "error: solver.dp_grid_m: a DP grid of 94 points over the stroke [0.01, 0.29] m needs about "
      "9.91 GiB for 801 poses (at most 4 GiB), got 0.003"),
+    ("segment DP grid too fine", (("solver", "segment_dp_grid_m"), 0.003),
+     "error: solver.segment_dp_grid_m: a DP grid of 94 points over the stroke [0.01, 0.29] m needs about "
+     "19.8 GiB for 801 poses (at most 4 GiB), got 0.003"),
+    ("segment DP grid zero", (("solver", "segment_dp_grid_m"), 0),
+     "error: solver.segment_dp_grid_m: must be positive, got 0"),
     ("bound grid too fine", (("solver", "bound_grid_m"), 0.0001),
      "error: solver.bound_grid_m: a window of one DP cell (0.014 m) either side would hold 281 values a held "
      "length (at most 160), got 0.0001"),

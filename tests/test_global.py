@@ -347,7 +347,7 @@ def test_refinement_alone_keeps_the_pass_of_lowest_force_along_the_path():
     assert r.max_force_between_steps_N <= st["stage1_between_N"] * (1 + slack) * (1 + tol) * (1 + 1e-9)
 
 
-def test_stage2_refines_where_it_raises_the_path():
+def test_stage2_refines_where_it_raises_the_path(monkeypatch):
     """With ``segment_refine``, stage 2's energy optimum may move a peak to a segment without a
     point: stage 2 then adds points at its own peaks and solves again (``stats.stage2.refine``),
     instead of being turned down at once (seen: the seed, nothing held, stage 1 refined five times:
@@ -355,8 +355,11 @@ def test_stage2_refines_where_it_raises_the_path():
     one pass, kept, cheaper than its start, the path within stage 1's by the cap's room and
     ``segment_tol``. (Which combination's stage 2 raises the path moves with its walk: 21 held's
     did until MUMPS ran unscaled, 2026-12-22; then, of the 101 and 81-pose seeds under either force
-    in seven combinations, five did.)"""
+    in seven combinations, five did. Since stage 1 pins the segments beside a peak too, this one's does not:
+    the case is stage 1's peak points alone, ``REFINE_NEIGHBOURS`` 0.)"""
     from prpr_nlp import api
+    from prpr_nlp.methods import refinement
+    monkeypatch.setattr(refinement, "REFINE_NEIGHBOURS", 0)
     d = spiral_dict(101, refine=True)
     d["wrench"]["force_sign"] = -1
     d["solver"].update(lower_bound=False)
@@ -822,3 +825,84 @@ def test_a_refinement_pass_that_fails_is_solved_again_with_the_adaptive_update(m
     first = passes[0]
     assert first["monotone"]["ipopt"] == "Maximum_Iterations_Exceeded" and first["update"] == "adaptive"
     assert len(passes) > 1 and res.ok  # the refinement went on from the retried pass
+
+
+def test_the_refinement_pins_the_segments_beside_a_peak_too():
+    """A pinned peak moves to the next segment (configs/spiral_opposite.yaml, nothing held: 716, 717,
+    718, then 722 in successive passes, 277.9 N along the path after four): the points of a segment
+    the refinement picks go on the segments beside it as well, each at its own peak."""
+    from types import SimpleNamespace
+
+    from prpr_nlp.methods.refinement import REFINE_DENSE, REFINE_NEIGHBOURS, with_peaks
+    assert REFINE_NEIGHBOURS == 1
+    nlp = SimpleNamespace(segment_k=np.array([3]), segment_u=np.array([0.5]))
+    u = np.linspace(0.05, 0.95, 10)  # each segment's peak
+    k, uu = with_peaks(nlp, np.array([0, 6]), u)
+    assert k[0] == 3 and uu[0] == 0.5  # the NLP's own points first
+    assert sorted(set(k[1:].tolist())) == [0, 1, 5, 6, 7]  # no segment -1: the first has one neighbour
+    for seg in (0, 1, 5, 6, 7):
+        on = uu[1:][k[1:] == seg]
+        assert on.size == 1 + REFINE_DENSE and u[seg] in on
+
+
+def test_the_segment_dps_path_is_solved_refined_and_kept_when_its_path_is_lower():
+    """refinement.segment_start on 101 poses of the whole spiral, 31 held, given as the path so far the DP's
+    path of the other sign (387.3 N along the path): the DP path that charges the interior points, of lower
+    path, is solved with points on its near-active segments, refined, and kept; its path is never above
+    its start's, and its force is its own, through the model."""
+    from types import SimpleNamespace
+
+    from prpr_nlp.methods.candidate_check import check, points
+    from prpr_nlp.methods.global_starts import segment_starts
+    from prpr_nlp.methods.refinement import build, path_force, segment_start
+    d = spiral_dict(101, refine=True)
+    d["solver"].update(lower_bound=False, second_stage="none")
+    sc, case = S.from_dict(d), SimpleNamespace(fixed=("31",))
+    tr = sc.build_trajectory()
+    F, model = np.asarray(sc.build_wrench(tr), float), Model(sc.manipulator.geometry)
+    (lab_a, r_a, _), (lab_b, r_b, _) = segment_starts(sc, case, model, tr, F, 1)
+    base = build(sc, case, model, tr, F, points=0)
+    margin = sc.solver["guard_margin"]
+    worse = check(model, tr, F, r_b, sc, margin, points(base))
+    stats = {"dp_s": 0.0, "initialiser_s": 0.0, "stage1_solve_s": 0.0}
+    nlp, force, label, rho1, sg = segment_start(sc, case, model, tr, F, base, (base, worse[0], lab_b, r_b, worse[1]),
+                                                stats)
+    sd, samples = stats["segment_dp"], sc.solver["between_step_samples"]
+    assert sd["kept_path_N"] == pytest.approx(path_force(model, tr, F, r_b, samples), rel=1e-12)
+    assert sd["grids_m"] == [sc.solver["segment_dp_grid_m"], sc.solver["dp_grid_m"]] and sd["dp_s"] > 0
+    labels = [e["start"] for e in sd["starts"]]
+    assert labels == ["dp-segments+[10 mm]", "dp-segments-[10 mm]", lab_a, lab_b] or (
+        sorted(labels[:2]) == ["dp-segments+[10 mm]", "dp-segments-[10 mm]"] and sorted(labels[2:]) == [lab_a, lab_b])
+    won = next(e for e in sd["starts"] if e["start"] == sd["kept"])
+    assert won["verified"] and won["iterations"] > 0 and won["near_segments"] >= 1 and won["start"] in label
+    assert stats["stage1_solve_s"] > 0
+    path = path_force(model, tr, F, rho1, samples)
+    assert path == pytest.approx(won["path_N"], rel=1e-12) and path <= won["start_path_N"] < sd["kept_path_N"]
+    # solved in order of their paths, each only while below the lowest so far: the first solved is the lowest start
+    solved = [e for e in sd["starts"] if "iterations" in e]
+    lowest = min((e for e in sd["starts"] if e["verified"]), key=lambda e: e["start_path_N"])
+    assert solved[0]["start"] == lowest["start"] or min(e["start_path_N"] for e in solved) == lowest["start_path_N"]
+    assert all(path <= e["start_path_N"] for e in sd["starts"] if e["verified"])
+    assert check(model, tr, F, rho1, sc, margin, points(nlp))[0] == pytest.approx(force, rel=1e-12)
+
+
+@pytest.mark.slow  # 201 poses: the unit tests' are 41 to 101
+def test_the_segment_dps_path_is_refined_when_bounding_the_path_costs_force():
+    """When the refinement raises the force at the poses by more than SEGMENT_START_RISE, the path of the
+    DP that charges one interior point a segment is refined too, and kept when its path is lower (seed,
+    nothing held: 262.3 N along the path before, 250.1 N since). 201 poses of the whole spiral, 21 held:
+    the refinement from the poses' optimum (242.1 N, 1,912 N along the path) walked to 353.7 N along the
+    path; from the DP's path (257.7 N, 264.2 N along it) 255.4 N."""
+    from prpr_nlp.methods.refinement import SEGMENT_START_RISE
+    d = spiral_dict(201, refine=True)
+    d["solver"].update(lower_bound=False, second_stage="none")
+    from prpr_nlp import api
+    r = api.solve(S.from_dict(d), "global", ["21"])
+    st = r.stats
+    sd = st["segment_dp"]
+    poses = st["segment_refine"][0]["t_N"]
+    assert r.ok and sd["kept_path_N"] > poses * (1 + SEGMENT_START_RISE)
+    verified = [e for e in sd["starts"] if e["verified"]]
+    path = r.max_force_between_steps_N
+    assert sd["kept"] == "dp-segments+" and path < 0.8 * sd["kept_path_N"]
+    assert all(path <= e["start_path_N"] for e in verified) and path <= 1.01 * r.max_force_N

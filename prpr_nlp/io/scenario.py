@@ -202,13 +202,20 @@ def _dp_grid_sizes(solver: dict, stroke, n_poses: int | None = None) -> None:
     lo, hi = stroke
     cells = [("solver.dp_grid_m", solver["dp_grid_m"])]
     cells += [(f"solver.dp_start_grids_m[{i}]", c) for i, c in enumerate(solver["dp_start_grids_m"])]
+    n = n_poses or 0
+    # the segment-aware DPs run on the trajectory with every segment cut in m + 1 (methods/global_starts.py):
+    # with segment_points m on dp_grid_m's, for the refinement alone in two on segment_dp_grid_m's (checked
+    # whether or not it runs, as a further grid is)
+    m = solver["segment_points"]
+    knots = {"solver.dp_grid_m": max(n, (m + 1) * (n - 1) + 1), "solver.segment_dp_grid_m": max(n, 2 * n - 1)}
+    cells.append(("solver.segment_dp_grid_m", solver["segment_dp_grid_m"]))
     seen = {}
     for path, cell in cells:
         points = round((hi - lo) / cell) + 1
-        if points in seen:  # the same grid twice: a DP and an IPOPT solve for nothing
+        if points in seen and path != "solver.segment_dp_grid_m":  # the same grid twice: a DP and a solve for nothing
             raise ScenarioError(path, f"gives the same {points}-point grid as {seen[points]}", cell)
-        seen[points] = path
-        need = 16.0 * (n_poses or 0) * points ** 3
+        seen.setdefault(points, path)
+        need = 16.0 * knots.get(path, n) * points ** 3
         if need > DP_MAX_BYTES:
             raise ScenarioError(path, f"a DP grid of {points} points over the stroke [{lo}, {hi}] m needs about "
                                 f"{need / 2**30:.3g} GiB for {n_poses} poses (at most {DP_MAX_BYTES / 2**30:g} GiB)",

@@ -193,10 +193,16 @@ SOLVER_KEYS = {
     # fixed 263.0 N along the path; the poses-only problem, the paper's, segment_refine 0: 264.1 N
     # between poses for 240.5 N at them); 6 is what the quickstart's 101 poses need (0.2 %; 6.1 %
     # after 4). With 1 point and 4 passes (configs/spiral_path.yaml) none fixed 250.35 N along the
-    # path, at 2.4 times the time (docs/whole_trajectory_evidence.md, sections 11, 14 and 17)
+    # path, at 2.4 times the time (docs/whole_trajectory_evidence.md, sections 11, 14 and 17); since
+    # 2026-12-24 the refinement alone starts from that DP's basin too where bounding the path costs
+    # force: none fixed 250.11 N at the poses and along the path (section 24)
     "segment_points": (number(integer=True, nonneg=True, hi=50), 0),
     "segment_refine": (number(integer=True, nonneg=True, hi=20), 6),
     "segment_tol": (number(nonneg=True, hi=1.0), 0.002),
+    # global, the refinement alone: cell of the DP that charges one interior point a segment, run where
+    # bounding the path cost force (methods/refinement.py, segment_start). On the seed, nothing held:
+    # 14 mm (dp_grid_m) 250.11 N along the path, 10 mm 241.85 N (docs/whole_trajectory_evidence.md, section 24)
+    "segment_dp_grid_m": (number(positive=True, hi=0.1), 0.010),
     # global: the problem without coupling between poses: the value of its best point found in stats
     # (relaxation_point_N), and with certify_bound its proved bound (lower_bound_N, gap)
     "lower_bound": (boolean, True),

@@ -17,7 +17,7 @@ candidate is kept, so the poses' optimum is never worse than the best feasible, 
 start. With ``segment_points``, the forces at interior points of every segment enter
 the epigraph, and that NLP starts from the DP that charges those points too
 (:func:`_segments`); a refinement may add points where they still exceed it (with
-``segment_points`` 0, the default, the refinement alone, :func:`_refine`: the pass of lowest
+``segment_points`` 0, the default, the refinement alone, :mod:`~prpr_nlp.methods.refinement`: the pass of lowest
 force along the path is kept, whatever its force at the poses). Stage 2 then minimises the
 (smoothed) energy with the max force held within ``force_slack`` of it; the lower bound
 of :mod:`prpr_nlp.methods.lower_bound` goes in the stats.
@@ -33,19 +33,12 @@ from ..evaluation.case_result import Solution
 from ..evaluation.metrics import energy, max_force, pose_table, segment_peaks
 from .candidate_check import CHECK_TIME as _CHECK_TIME
 from .candidate_check import check as _check
-from .candidate_check import crossing_segments
 from .candidate_check import points as _points
 from .global_starts import best_candidate, global_starts, to_refine
 from .lower_bound import lower_bound
+from .refinement import BUILT, SEGMENT_START_RISE, build, lowest_path, record, refine, segment_start, with_peaks
 from .settings import GlobalSettings
 from .stage2 import BUDGET_STATUSES, solve_stage2
-from .whole_trajectory import WholeTrajectoryNLP, verdict
-
-
-def _record(st, res) -> dict:
-    """What the stats keep of one IPOPT solve: its verdict, iterations, time and checked force."""
-    return {"ipopt": verdict(st), "iterations": st["iterations"], "solve_s": st["solve_s"],
-            "result_N": None if res is None else res[0]}
 
 
 def _unsuccessful(ipopt_status: str) -> str:
@@ -55,161 +48,6 @@ def _unsuccessful(ipopt_status: str) -> str:
     return f"ipopt failed ({ipopt_status}): best feasible solution kept"
 
 
-
-
-#: Every NLP built for the case in hand (their build_s, nlpsol creations included, sum to the stats' build_s).
-_BUILT: list = []
-
-
-def _build(scenario, case, model, tr, F, extra=None, points: int | None = None) -> WholeTrajectoryNLP:
-    s = GlobalSettings.of(scenario)
-    points = s.segment_points if points is None else points
-    _BUILT.append(WholeTrajectoryNLP(model, case.fixed, tr, F, scenario.manipulator.stroke_m,
-                              scenario.manipulator.max_speed_m_s, s.guard_margin, s.formulation,
-                              s.second_stage,
-                              {"ipopt.max_iter": s.ipopt_max_iter, "ipopt.max_wall_time": s.ipopt_max_wall_s},
-                              s.max_leg_swing_deg, points, extra))
-    return _BUILT[-1]
-
-
-
-
-#: Evenly spaced points added, besides its peak, on a segment the refinement picks: stage 1
-#: moves a peak along its segment once a point pins it. Seed, 31 held, one point a segment, four
-#: passes (docs/whole_trajectory_evidence.md, section 11): the path 0.19 % above ``t`` with the
-#: peak alone, 0.01 % with these points; with them every combination within 0.21 %.
-#: (0 was chosen when the points' interpolation was wrong: once any point's u is not 1/2, other
-#: points' weights were wrong too.) A point already there is not added twice (``segment_grid``).
-REFINE_DENSE = 3
-
-
-#: The refinement alone stops once this many passes in a row ended above the lowest path so far: a
-#: walk to a worse basin does not come back (configs/spiral_opposite.yaml, nothing held: 276.6 N after
-#: the first pass, then 294.7, 292.4, 294.0, 291.2 and 290.8 N, the last pass 152 iterations in 434 s;
-#: 31 held: 278.8 and 290.5 N from 278.5 N). On the seed no pass is cut: nothing held's passes go
-#: 266.4, 262.5, 261.4, 261.5, 261.4 N from 265.8 N (docs/whole_trajectory_evidence.md, section 17).
-REFINE_PATIENCE = 2
-
-
-def with_peaks(nlp, bad, u):
-    """The refinement's points ``(k, u)``: ``nlp``'s, then on each segment of ``bad`` its peak ``u``
-    and :data:`REFINE_DENSE` evenly spaced points (a solve can move a peak along its segment)."""
-    dense = np.arange(1, REFINE_DENSE + 1) / (REFINE_DENSE + 1)
-    return (np.concatenate([nlp.segment_k, bad, np.repeat(bad, dense.size)]),
-            np.concatenate([nlp.segment_u, u[bad], np.tile(dense, bad.size)]))
-
-
-def _refine(scenario, case, model, tr, F, nlp, force, label, rho1, sg, stats, lowest_path: bool = False):
-    """Mesh refinement: while some segment's between-pose force (as
-    :func:`~prpr_nlp.results.max_force_between_steps` finds it) exceeds ``t`` by more
-    than ``segment_tol``, add a point at the peak of each such segment (and
-    :data:`REFINE_DENSE` evenly spaced ones) and solve again, warm, from the last solution.
-    Returns the last NLP and its verified solution; with ``lowest_path`` (the refinement alone,
-    no point on every segment), the one of lowest force along the path, the start's included
-    (``stats["segment_refine_kept"]``: the passes behind it), stopping once :data:`REFINE_PATIENCE`
-    passes in a row found no lower one."""
-    s = GlobalSettings.of(scenario)
-    margin = s.guard_margin
-    passes = []
-    best, worse = None, 0
-    pending = (np.zeros(0, int), np.zeros(0))  # points the next pass adds: see the end of the loop
-    for i in range(s.segment_refine + lowest_path):  # with lowest_path, a last look at the last pass's path
-        t0 = time.perf_counter()
-        peak, u, _ = segment_peaks(model, tr, F, rho1, s.between_step_samples)
-        _CHECK_TIME[0] += time.perf_counter() - t0
-        if lowest_path:
-            # the passes' paths are not monotone: a pinned peak moves to the next segment, and a
-            # solve may walk to a worse basin (seen: configs/spiral_opposite.yaml, nothing held,
-            # 277.9 -> 276.6 -> 294.7 N; the seed, nothing held, 265.8 -> 266.4 -> 262.5 N)
-            if passes:
-                passes[-1]["after_N"] = None if "crossing" in passes[-1] else float(peak.max())
-            improved = best is None or peak.max() < best[0]
-            if improved:
-                best = (peak.max(), len(passes), nlp, force, label, rho1, sg)
-            worse = 0 if improved else worse + 1
-            if i == s.segment_refine or worse >= REFINE_PATIENCE:
-                break
-        bad = np.flatnonzero(peak > force * (1 + s.segment_tol))
-        entry = {"t_N": force, "between_N": float(peak.max()), "segments_above": int(bad.size)}
-        passes.append(entry)
-        if not bad.size:
-            break
-        k, uu = with_peaks(nlp, bad, u)
-        nlp2 = _build(scenario, case, model, tr, F, (np.concatenate([k, pending[0]]), np.concatenate([uu, pending[1]])))
-        r, _, st = nlp2.solve(rho1, sg, stage=0, warm=True, monotone=True)
-        res = _check(model, tr, F, r, scenario, margin, _points(nlp2))
-        stats["stage1_solve_s"] += st["solve_s"]
-        if not st["success"] and not st["multipliers_diverging"] and st["return_status"] != "Maximum_WallTime_Exceeded":
-            # as stage 1's starts: again with IPOPT's adaptive update, kept if it converges to a verified
-            # solution (configs/spiral_opposite.yaml, 31 held: the first pass ran out of its 500 iterations,
-            # and the poses' optimum was kept, 2.6 % above its poses along the path)
-            r2, _, st2 = nlp2.solve(rho1, sg, stage=0, warm=True, monotone=False)
-            res2 = _check(model, tr, F, r2, scenario, margin, _points(nlp2))
-            stats["stage1_solve_s"] += st2["solve_s"]
-            if st2["success"] and res2 is not None:
-                entry["monotone"] = _record(st, res)
-                r, st, res = r2, st2, res2
-                entry["update"] = "adaptive"
-            else:
-                entry["adaptive"] = _record(st2, res2)
-        entry.update(_record(st, res), build_s=nlp2.build_s, points=nlp2.n_segment_points)
-        if res is None and st["success"]:
-            # the solve changed the sign of det(J2) on a segment without points (201 poses of the seed,
-            # 21 held: the segment next to the one pinned): the next pass, from the last verified
-            # solution, puts points on it too
-            t0 = time.perf_counter()
-            cross = crossing_segments(model, tr, F, r, sg, s.between_step_samples)
-            _CHECK_TIME[0] += time.perf_counter() - t0
-            if cross.size:
-                entry["crossing"] = cross.tolist()[:20]
-                _, u_r, _ = segment_peaks(model, tr, F, r, s.between_step_samples)
-                pending = with_peaks(nlp2, cross, u_r)
-                continue
-        if res is None or not st["success"]:
-            break  # keep the last verified solution (its NLP has fewer points)
-        nlp, force, label, rho1, sg = nlp2, res[0], f"refined[{label}]", r, res[1]
-        pending = (np.zeros(0, int), np.zeros(0))
-    stats["segment_refine"] = passes
-    if lowest_path and best is not None:
-        _, stats["segment_refine_kept"], nlp, force, label, rho1, sg = best
-    return nlp, force, label, rho1, sg
-
-
-def _path_force(model, tr, F, rho1, samples: int) -> float:
-    """The largest force along the whole path (the poses and the segments between them)."""
-    t0 = time.perf_counter()
-    try:
-        return float(segment_peaks(model, tr, F, rho1, samples)[0].max())
-    finally:
-        _CHECK_TIME[0] += time.perf_counter() - t0
-
-
-def _lowest_path(scenario, case, model, tr, F, base, kept, candidates, stats):
-    """The refinement alone keeps the lowest path of its passes from the poses' best candidate; but
-    another verified candidate may have a lower path than all of them, with a higher force at the
-    poses (seen: a spiral of 81 poses, nothing held, a PPMP pass 313.2 N at the poses and 346.2 N
-    along the path, where the passes from the poses' 293.9 N ended at 362.6 N along the path). Then
-    the refinement runs from the candidate of lowest path too (``base``, the poses' NLP), and its
-    result is kept: the refinement keeps the lowest of its passes and its start, so stage 1's path is
-    never above a verified start's or solution's."""
-    s = GlobalSettings.of(scenario)
-    nlp, force, label, rho1, sg = kept
-    mine = _path_force(model, tr, F, rho1, s.between_step_samples)
-    # a path is never below its own force at the poses (c[0]): only a candidate below ``mine`` there may win
-    paths = [(_path_force(model, tr, F, c[2], s.between_step_samples), i) for i, c in enumerate(candidates)
-             if c[0] < mine * (1 - 1e-9)]
-    low, i = min(paths, default=(np.inf, None))
-    if not low < mine * (1 - 1e-9):
-        return kept
-    c = candidates[i]
-    first = stats.pop("segment_refine"), stats.pop("segment_refine_kept", None)
-    # its passes start from the candidate itself, kept if none is lower: the path is at most low < mine
-    again = _refine(scenario, case, model, tr, F, base, c[0], c[1], c[2], c[3], stats, lowest_path=True)
-    stats["segment_refine_from"] = {"start": c[1], "start_path_N": low,
-                                    "path_N": _path_force(model, tr, F, again[3], s.between_step_samples),
-                                    "poses_best_path_N": mine, "poses_best_passes": first[0],
-                                    "poses_best_kept": first[1]}
-    return again
 
 
 def _best_start(scenario, model, tr, F, nlp, candidates) -> float:
@@ -241,7 +79,7 @@ def _segments(scenario, case, model, tr, F, segment_starts, poses_best, candidat
     s = GlobalSettings.of(scenario)
     margin = s.guard_margin
     force, label, rho1, sg = poses_best
-    nlp1 = _build(scenario, case, model, tr, F)
+    nlp1 = build(scenario, case, model, tr, F)
     pts1 = _points(nlp1)
     seeds = []
     for lab, r0, sg0 in [*segment_starts, (label, rho1, sg)]:
@@ -257,7 +95,7 @@ def _segments(scenario, case, model, tr, F, segment_starts, poses_best, candidat
         r, _, st = nlp1.solve(r0, sg0, stage=0, warm=True, monotone=True)
         res = _check(model, tr, F, r, scenario, margin, pts1)
         stats["stage1_solve_s"] += st["solve_s"]
-        tried_seg.append({"start": lab, "start_N": score, **_record(st, res)})
+        tried_seg.append({"start": lab, "start_N": score, **record(st, res)})
         if res is not None and st["success"] and (found is None or res[0] < found[0]):
             found = (res[0], f"segments[{lab}]", r, res[1])
     stats["segments"] = {"starts": tried_seg, "build_s": nlp1.build_s, "poses_N": force,
@@ -266,7 +104,7 @@ def _segments(scenario, case, model, tr, F, segment_starts, poses_best, candidat
         return None
     nlp, (force, label, rho1, sg) = nlp1, found
     if s.segment_refine:
-        nlp, force, label, rho1, sg = _refine(scenario, case, model, tr, F, nlp, force, label, rho1, sg, stats)
+        nlp, force, label, rho1, sg = refine(scenario, case, model, tr, F, nlp, force, label, rho1, sg, stats)
     stats["segment_points"] = nlp.n_segment_points
     return nlp, force, label, rho1, sg, _best_start(scenario, model, tr, F, nlp, candidates)
 
@@ -276,12 +114,12 @@ def run_global(scenario, case, model, tr, F) -> Solution:
     s = GlobalSettings.of(scenario)
     margin = s.guard_margin
     _CHECK_TIME[0] = 0.0
-    _BUILT.clear()
+    BUILT.clear()
     stats = {"dokr": 3 - len(case.fixed), "formulation": s.formulation}
     starts = global_starts(scenario, case, model, tr, F, stats)
     segment_starts = stats.pop("_segment_starts", [])  # arrays: never left in the stats (summary.json)
     # stage 1 on the poses (the paper's problem); the segments come after, from its solution
-    nlp = _build(scenario, case, model, tr, F, points=0)
+    nlp = build(scenario, case, model, tr, F, points=0)
     pts = _points(nlp)
     # Every feasible, consistent start is a candidate; the best few are refined by IPOPT.
     scored, candidates = [], []
@@ -305,7 +143,7 @@ def run_global(scenario, case, model, tr, F) -> Solution:
         r, _, st = nlp.solve(rho1, sg, stage=0, warm=True)
         res = _check(model, tr, F, r, scenario, margin, pts)
         stats["stage1_solve_s"] += st["solve_s"]
-        entry = {"start": label, "start_N": score, **_record(st, res)}
+        entry = {"start": label, "start_N": score, **record(st, res)}
         if res is None or res[0] > score:
             # the monotone update ended above its start's own force: again with IPOPT's adaptive one,
             # kept if better (configs/spiral_opposite.yaml, 31 held, after the canonical frame's
@@ -315,10 +153,10 @@ def run_global(scenario, case, model, tr, F) -> Solution:
             res2 = _check(model, tr, F, r2, scenario, margin, pts)
             stats["stage1_solve_s"] += st2["solve_s"]
             if res2 is not None and (res is None or res2[0] < res[0]):
-                entry.update(_record(st2, res2), monotone=_record(st, res), update="adaptive")
+                entry.update(record(st2, res2), monotone=record(st, res), update="adaptive")
                 r, st, res = r2, st2, res2
             else:
-                entry["adaptive"] = _record(st2, res2)
+                entry["adaptive"] = record(st2, res2)
         tried.append(entry)
         if res:
             candidates.append((res[0], f"ipopt[{label}]", r, res[1]))
@@ -341,11 +179,14 @@ def run_global(scenario, case, model, tr, F) -> Solution:
             # the sizes of the NLP kept, with its points (n_variables and n_constraints: the poses')
             stats["segments"].update(n_variables=nlp.n_w, n_constraints=nlp.n_g)
     elif s.segment_refine:
-        base = nlp
-        nlp, force, label, rho1, sg = _refine(scenario, case, model, tr, F, nlp, force, label, rho1, sg, stats,
+        base, poses_force = nlp, force
+        nlp, force, label, rho1, sg = refine(scenario, case, model, tr, F, nlp, force, label, rho1, sg, stats,
                                               lowest_path=True)
-        nlp, force, label, rho1, sg = _lowest_path(scenario, case, model, tr, F, base, (nlp, force, label, rho1, sg),
+        nlp, force, label, rho1, sg = lowest_path(scenario, case, model, tr, F, base, (nlp, force, label, rho1, sg),
                                                    candidates, stats)
+        if force > poses_force * (1 + SEGMENT_START_RISE):
+            nlp, force, label, rho1, sg = segment_start(scenario, case, model, tr, F, base,
+                                                        (nlp, force, label, rho1, sg), stats)
         if nlp.n_segment_points:
             best_start = _best_start(scenario, model, tr, F, nlp, candidates)
         stats["segment_points"] = nlp.n_segment_points
@@ -371,14 +212,14 @@ def run_global(scenario, case, model, tr, F) -> Solution:
         "" if any_success else " (best feasible solution kept: IPOPT converged from no start)")
     if s.second_stage != "none":
         def rebuild(nlp_, bad, u):  # stage 2's own refinement: its NLP's points and points at its peaks
-            return _build(scenario, case, model, tr, F, with_peaks(nlp_, bad, u), points=0)
+            return build(scenario, case, model, tr, F, with_peaks(nlp_, bad, u), points=0)
 
         rho1, sg, status, words = solve_stage2(scenario, model, tr, F, nlp, candidates, (label, rho1, sg), force,
                                                best_start, peak1, status, stats, rebuild)
         message += words
         stats["det_sign"] = int(sg)  # the result's: stage 2 may start from a candidate of the other sign
-    stats["build_s"] = sum(n.build_s for n in _BUILT)
-    _BUILT.clear()
+    stats["build_s"] = sum(n.build_s for n in BUILT)
+    BUILT.clear()
     seg_tried = (stats.get("segments") or {}).get("starts", [])
     stats["final_solve_s"] = next((x["solve_s"] for x in tried if f"ipopt[{x['start']}]" == label),
                                   next((x["solve_s"] for x in seg_tried if f"segments[{x['start']}]" == label), 0.0))

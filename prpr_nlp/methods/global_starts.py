@@ -50,6 +50,21 @@ def _values_by_sign(paths) -> dict:
     return {("+" if sg > 0 else "-"): v for sg, (_, v) in paths.items()}
 
 
+def segment_starts(scenario, case, model, tr, F, points: int, cell: float | None = None) -> list:
+    """The paths of the DP run on the trajectory with every segment cut in ``points + 1`` (each sign's
+    best, the better first; :func:`~prpr_nlp.methods.dp_initialiser.segment_dp_paths`), read back at the
+    poses: ``[(label, rho1 (N, 3), sign)]``, labels ``dp-segments+`` and ``dp-segments-``. On a grid of
+    ``cell`` (default ``dp_grid_m``)."""
+    s = GlobalSettings.of(scenario)
+    seg = segment_dp_paths(model, tr, F, case.fixed, scenario.manipulator.stroke_m,
+                           scenario.manipulator.max_speed_m_s, s.dp_grid_m if cell is None else cell,
+                           s.guard_margin, points + 1,
+                           solver_threads(s.threads), s.max_leg_swing_deg)
+    return [(f"dp-segments{'+' if sg > 0 else '-'}",
+             within_speed_limit(rho1, tr.dt, scenario.manipulator.max_speed_m_s, case.fixed), sg)
+            for sg, (rho1, _) in sorted(seg.items(), key=lambda kv: kv[1][1])]
+
+
 def global_starts(scenario, case, model, tr, F, stats):
     """Candidate starts: ``[(label, rho1 (N, 3), sign of det(J2) to keep)]``. Fills ``stats``
     with ``dp_s``, ``dp_N``, ``initialiser_s`` and, for :func:`~prpr_nlp.methods.global_method.run_global`,
@@ -62,13 +77,7 @@ def global_starts(scenario, case, model, tr, F, stats):
     dp = dp_paths(model, tr, F, case.fixed, scenario.manipulator.stroke_m, scenario.manipulator.max_speed_m_s,
                   s.dp_grid_m, margin, threads, s.max_leg_swing_deg)
     if s.segment_points:  # starts for the segments' NLP (run_global), the interior points charged too
-        seg = segment_dp_paths(model, tr, F, case.fixed, scenario.manipulator.stroke_m,
-                               scenario.manipulator.max_speed_m_s, s.dp_grid_m, margin, s.segment_points + 1,
-                               threads, s.max_leg_swing_deg)
-        stats["_segment_starts"] = [
-            (f"dp-segments{'+' if sg > 0 else '-'}",
-             within_speed_limit(rho1, tr.dt, scenario.manipulator.max_speed_m_s, case.fixed), sg)
-            for sg, (rho1, _) in sorted(seg.items(), key=lambda kv: kv[1][1])]
+        stats["_segment_starts"] = segment_starts(scenario, case, model, tr, F, s.segment_points)
     stats["dp_N"] = _values_by_sign(dp)
     paths = [("", dp)]
     # Other grids find other basins: the min-max NLP has many local optima, and which one a

@@ -67,6 +67,7 @@ class GlobalSettings:
     segment_points: int  # interior points per segment in the epigraph (0: the poses only)
     segment_refine: int  # passes of refinement at the segments' peaks
     segment_tol: float  # relative excess a segment may have before it is refined
+    segment_dp_grid_m: float  # cell of the segment-aware DP that starts the refinement alone
     lower_bound: bool  # compute the uncoupled lower bound
     bound_grid_m: float  # the lower bound's fine grid of the held lengths
     certify_bound: bool  # prove a lower bound of the relaxation (methods/certificate.py)
