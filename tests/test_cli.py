@@ -8,6 +8,7 @@ import pytest
 from conftest import SPIRAL, recheck_case, run_cli, spiral_dict, write_yaml
 from prpr_nlp.evaluation.case_result import SUMMARY_FIELDS
 from prpr_nlp.evaluation.metrics import CSV_COLUMNS
+from prpr_nlp.io import scenario as S
 from prpr_nlp.io.files import read_steps_csv
 
 
@@ -125,9 +126,6 @@ BAD = [
     ("main grid too fine", (("solver", "dp_grid_m"), 0.003),
      "error: solver.dp_grid_m: a DP grid of 94 points over the stroke [0.01, 0.29] m needs about "
      "9.91 GiB for 801 poses (at most 4 GiB), got 0.003"),
-    ("segment DP grid too fine", (("solver", "segment_dp_grid_m"), 0.003),
-     "error: solver.segment_dp_grid_m: a DP grid of 94 points over the stroke [0.01, 0.29] m needs about "
-     "19.8 GiB for 801 poses (at most 4 GiB), got 0.003"),
     ("segment DP grid zero", (("solver", "segment_dp_grid_m"), 0),
      "error: solver.segment_dp_grid_m: must be positive, got 0"),
     ("bound grid too fine", (("solver", "bound_grid_m"), 0.0001),
@@ -151,6 +149,27 @@ def test_bad_scenarios_give_one_line_and_status_2(tmp_path, label, change, messa
     assert p.stderr.strip() == message
     assert "Traceback" not in p.stderr and len(p.stderr.strip().splitlines()) == 1
     assert not out.exists()
+
+
+@pytest.mark.parametrize("refine, key, message", [
+    (6, "segment_dp_grid_m", "error: solver.segment_dp_grid_m: a DP grid of 94 points over the stroke [0.01, 0.29] m "
+                             "needs about 19.8 GiB for 801 poses (at most 4 GiB), got 0.003"),
+    # with the refinement alone dp_grid_m's segment-aware DP runs too, on twice the knots
+    (6, "dp_grid_m", "error: solver.dp_grid_m: a DP grid of 94 points over the stroke [0.01, 0.29] m needs about "
+                     "19.8 GiB for 801 poses (at most 4 GiB), got 0.003"),
+    (0, "dp_grid_m", "error: solver.dp_grid_m: a DP grid of 94 points over the stroke [0.01, 0.29] m needs about "
+                     "9.91 GiB for 801 poses (at most 4 GiB), got 0.003"),
+])
+def test_a_segment_aware_dp_too_large_is_refused_where_it_runs(tmp_path, refine, key, message):
+    """The segment-aware DPs run on the trajectory with every segment cut in two (the refinement alone): their
+    knots are counted. Without the refinement ``segment_dp_grid_m`` never runs, and is not checked."""
+    d = spiral_dict(refine=True)
+    d["solver"].update({key: 0.003, "segment_refine": refine})
+    out = tmp_path / "out"
+    p = run_cli("run", write_yaml(tmp_path / "bad.yaml", d), "--out", out)
+    assert (p.returncode, p.stderr.strip()) == (2, message) and not out.exists()
+    d["solver"].update(segment_dp_grid_m=0.003, segment_refine=0, dp_grid_m=0.014)
+    S.from_dict(d)  # accepted: nothing runs on that grid
 
 
 def test_missing_file_and_invalid_yaml(tmp_path):

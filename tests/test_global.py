@@ -845,6 +845,17 @@ def test_the_refinement_pins_the_segments_beside_a_peak_too():
         assert on.size == 1 + REFINE_DENSE and u[seg] in on
 
 
+def test_no_segment_aware_dp_where_the_refinement_costs_no_force():
+    """The first 61 poses of the seed, nothing held: the refinement's path is within SEGMENT_START_RISE of the
+    poses' optimum, and the segment-aware DP does not run (no ``segment_dp`` in the stats)."""
+    d = spiral_dict(61, refine=True)
+    d["trajectory"]["beta_end_deg"] = 60 * 360 / 800
+    d["solver"].update(lower_bound=False, second_stage="none")
+    r = _global_cases(d, [()])[0]
+    assert r.ok and "segment_dp" not in r.stats and r.stats["segment_refine"]
+    assert r.max_force_between_steps_N <= 1.01 * r.stats["segment_refine"][0]["t_N"]
+
+
 def test_the_segment_dps_path_is_solved_refined_and_kept_when_its_path_is_lower():
     """refinement.segment_start on 101 poses of the whole spiral, 31 held, given as the path so far the DP's
     path of the other sign (387.3 N along the path): the DP path that charges the interior points, of lower
@@ -864,15 +875,18 @@ def test_the_segment_dps_path_is_solved_refined_and_kept_when_its_path_is_lower(
     base = build(sc, case, model, tr, F, points=0)
     margin = sc.solver["guard_margin"]
     worse = check(model, tr, F, r_b, sc, margin, points(base))
+    kept, samples = (base, worse[0], lab_b, r_b, worse[1]), sc.solver["between_step_samples"]
+    own = path_force(model, tr, F, r_b, samples)
+    # its path within SEGMENT_START_RISE of the poses' optimum given: nothing runs, nothing is recorded
     stats = {"dp_s": 0.0, "initialiser_s": 0.0, "stage1_solve_s": 0.0}
-    nlp, force, label, rho1, sg = segment_start(sc, case, model, tr, F, base, (base, worse[0], lab_b, r_b, worse[1]),
-                                                stats)
-    sd, samples = stats["segment_dp"], sc.solver["between_step_samples"]
-    assert sd["kept_path_N"] == pytest.approx(path_force(model, tr, F, r_b, samples), rel=1e-12)
+    assert segment_start(sc, case, model, tr, F, base, own / 1.005, kept, stats) is kept and "segment_dp" not in stats
+    # a poses' optimum far below its path: the DP runs
+    nlp, force, label, rho1, sg = segment_start(sc, case, model, tr, F, base, own / 2, kept, stats)
+    sd = stats["segment_dp"]
+    assert sd["kept_path_N"] == pytest.approx(own, rel=1e-12) and sd["poses_N"] == own / 2
     assert sd["grids_m"] == [sc.solver["segment_dp_grid_m"], sc.solver["dp_grid_m"]] and sd["dp_s"] > 0
     labels = [e["start"] for e in sd["starts"]]
-    assert labels == ["dp-segments+[10 mm]", "dp-segments-[10 mm]", lab_a, lab_b] or (
-        sorted(labels[:2]) == ["dp-segments+[10 mm]", "dp-segments-[10 mm]"] and sorted(labels[2:]) == [lab_a, lab_b])
+    assert sorted(labels[:2]) == ["dp-segments+[10 mm]", "dp-segments-[10 mm]"] and sorted(labels[2:]) == [lab_a, lab_b]
     won = next(e for e in sd["starts"] if e["start"] == sd["kept"])
     assert won["verified"] and won["iterations"] > 0 and won["near_segments"] >= 1 and won["start"] in label
     assert stats["stage1_solve_s"] > 0
@@ -881,7 +895,7 @@ def test_the_segment_dps_path_is_solved_refined_and_kept_when_its_path_is_lower(
     # solved in order of their paths, each only while below the lowest so far: the first solved is the lowest start
     solved = [e for e in sd["starts"] if "iterations" in e]
     lowest = min((e for e in sd["starts"] if e["verified"]), key=lambda e: e["start_path_N"])
-    assert solved[0]["start"] == lowest["start"] or min(e["start_path_N"] for e in solved) == lowest["start_path_N"]
+    assert solved[0]["start"] == lowest["start"]
     assert all(path <= e["start_path_N"] for e in sd["starts"] if e["verified"])
     assert check(model, tr, F, rho1, sc, margin, points(nlp))[0] == pytest.approx(force, rel=1e-12)
 
@@ -900,8 +914,8 @@ def test_the_segment_dps_path_is_refined_when_bounding_the_path_costs_force():
     r = api.solve(S.from_dict(d), "global", ["21"])
     st = r.stats
     sd = st["segment_dp"]
-    poses = st["segment_refine"][0]["t_N"]
-    assert r.ok and sd["kept_path_N"] > poses * (1 + SEGMENT_START_RISE)
+    assert r.ok and sd["poses_N"] == pytest.approx(st["segment_refine"][0]["t_N"], rel=1e-12)
+    assert sd["kept_path_N"] > sd["poses_N"] * (1 + SEGMENT_START_RISE)
     verified = [e for e in sd["starts"] if e["verified"]]
     path = r.max_force_between_steps_N
     assert sd["kept"] == "dp-segments+" and path < 0.8 * sd["kept_path_N"]

@@ -19,6 +19,7 @@ import numpy as np
 
 from ..exceptions import ScenarioError
 from ..methods import relaxation
+from ..methods.dp_initialiser import knot_poses
 from ..methods.registry import METHODS
 from ..model import RPR, Geometry, Model, Trajectory
 from ..model import trajectory as traj_mod
@@ -196,30 +197,35 @@ def _bound_grid(solver: dict, stroke, n_poses: int) -> None:
                             f"{BOUND_TABLE_BYTES / 2**30:g} GiB)", fine)
 
 
-def _dp_grid_sizes(solver: dict, stroke, n_poses: int | None = None) -> None:
-    """The same grid twice, and (with ``n_poses``, for a scenario with a global case) a grid
-    whose DP would need more than :data:`DP_MAX_BYTES`."""
+def _dp_grid_sizes(solver: dict, stroke, dt=None, max_speed: float | None = None) -> None:
+    """The same grid twice, and (with the trajectory's steps ``dt``, for a scenario with a global case)
+    a grid whose DP would need more than :data:`DP_MAX_BYTES`: 16 bytes a grid point and knot, the
+    DP's knots (:func:`~prpr_nlp.methods.dp_initialiser.knot_poses`) on the trajectory, or, for the
+    segment-aware DPs, on the trajectory with every segment cut in ``m + 1`` (``segment_points`` m;
+    with the refinement alone, m 0, in two, on ``dp_grid_m``'s grid and ``segment_dp_grid_m``'s, which
+    is checked only then, where it may run: methods/refinement.py, segment_start)."""
     lo, hi = stroke
-    cells = [("solver.dp_grid_m", solver["dp_grid_m"])]
-    cells += [(f"solver.dp_start_grids_m[{i}]", c) for i, c in enumerate(solver["dp_start_grids_m"])]
-    n = n_poses or 0
-    # the segment-aware DPs run on the trajectory with every segment cut in m + 1 (methods/global_starts.py):
-    # with segment_points m on dp_grid_m's, for the refinement alone in two on segment_dp_grid_m's (checked
-    # whether or not it runs, as a further grid is)
     m = solver["segment_points"]
-    knots = {"solver.dp_grid_m": max(n, (m + 1) * (n - 1) + 1), "solver.segment_dp_grid_m": max(n, 2 * n - 1)}
-    cells.append(("solver.segment_dp_grid_m", solver["segment_dp_grid_m"]))
+    alone = not m and solver["segment_refine"] > 0
+    cells = [("solver.dp_grid_m", solver["dp_grid_m"], (1, m + 1) if m else (1, 2) if alone else (1,))]
+    cells += [(f"solver.dp_start_grids_m[{i}]", c, (1,)) for i, c in enumerate(solver["dp_start_grids_m"])]
+    if alone:
+        cells.append(("solver.segment_dp_grid_m", solver["segment_dp_grid_m"], (2,)))
+
+    def knots(cell, parts):
+        return 0 if dt is None else len(knot_poses(np.repeat(np.asarray(dt) / parts, parts), max_speed, cell))
+
     seen = {}
-    for path, cell in cells:
+    for path, cell, parts in cells:
         points = round((hi - lo) / cell) + 1
         if points in seen and path != "solver.segment_dp_grid_m":  # the same grid twice: a DP and a solve for nothing
             raise ScenarioError(path, f"gives the same {points}-point grid as {seen[points]}", cell)
         seen.setdefault(points, path)
-        need = 16.0 * knots.get(path, n) * points ** 3
+        need = 16.0 * max(knots(cell, q) for q in parts) * points ** 3
         if need > DP_MAX_BYTES:
             raise ScenarioError(path, f"a DP grid of {points} points over the stroke [{lo}, {hi}] m needs about "
-                                f"{need / 2**30:.3g} GiB for {n_poses} poses (at most {DP_MAX_BYTES / 2**30:g} GiB)",
-                                cell)
+                                f"{need / 2**30:.3g} GiB for {len(dt) + 1} poses (at most "
+                                f"{DP_MAX_BYTES / 2**30:g} GiB)", cell)
 
 
 def _cases(raw, manip: dict, solver: dict) -> list[CaseSpec]:
@@ -367,7 +373,7 @@ def from_dict(raw, base_dir=".") -> Scenario:
         raise ScenarioError(f"cases[{j}].method", f"global needs at least 3 poses, the trajectory has {tr.n_poses}",
                             "global")
     if any(c.method == "global" for c in cases):
-        _dp_grid_sizes(solver, manip["stroke_m"], tr.n_poses)
+        _dp_grid_sizes(solver, manip["stroke_m"], tr.dt, manip["max_speed_m_s"])
         _bound_grid(solver, manip["stroke_m"], tr.n_poses)
     _check_reachable(sc, tr)
     return sc

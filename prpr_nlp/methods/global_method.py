@@ -36,7 +36,7 @@ from .candidate_check import check as _check
 from .candidate_check import points as _points
 from .global_starts import best_candidate, global_starts, to_refine
 from .lower_bound import lower_bound
-from .refinement import BUILT, SEGMENT_START_RISE, build, lowest_path, record, refine, segment_start, with_peaks
+from .refinement import BUILT, build, lowest_path, record, refine, segment_start, with_peaks
 from .settings import GlobalSettings
 from .stage2 import BUDGET_STATUSES, solve_stage2
 
@@ -184,9 +184,8 @@ def run_global(scenario, case, model, tr, F) -> Solution:
                                               lowest_path=True)
         nlp, force, label, rho1, sg = lowest_path(scenario, case, model, tr, F, base, (nlp, force, label, rho1, sg),
                                                    candidates, stats)
-        if force > poses_force * (1 + SEGMENT_START_RISE):
-            nlp, force, label, rho1, sg = segment_start(scenario, case, model, tr, F, base,
-                                                        (nlp, force, label, rho1, sg), stats)
+        nlp, force, label, rho1, sg = segment_start(scenario, case, model, tr, F, base, poses_force,
+                                                    (nlp, force, label, rho1, sg), stats)
         if nlp.n_segment_points:
             best_start = _best_start(scenario, model, tr, F, nlp, candidates)
         stats["segment_points"] = nlp.n_segment_points

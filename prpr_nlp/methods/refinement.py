@@ -66,8 +66,11 @@ REFINE_NEIGHBOURS = 1
 
 
 def with_peaks(nlp, bad, u):
-    """The refinement's points ``(k, u)``: ``nlp``'s, then on each segment of ``bad`` its peak ``u``
-    and :data:`REFINE_DENSE` evenly spaced points (a solve can move a peak along its segment)."""
+    """The refinement's points ``(k, u)``: ``nlp``'s, then on each segment of ``bad`` and the
+    :data:`REFINE_NEIGHBOURS` on either side its peak ``u`` and :data:`REFINE_DENSE` evenly spaced points
+    (a solve can move a peak along its segment, and to the next one). A neighbour's peak is often at a pose
+    (``u`` 0 or 1), where its point repeats the pose's rows; left out, the passes walked elsewhere and
+    ended higher (the opposite force, 11 held: 357.49 -> 358.93 N along the path; evidence section 24)."""
     dense = np.arange(1, REFINE_DENSE + 1) / (REFINE_DENSE + 1)
     bad = np.unique(np.clip(np.concatenate([bad + d for d in range(-REFINE_NEIGHBOURS, REFINE_NEIGHBOURS + 1)]),
                             0, len(u) - 1))
@@ -189,9 +192,10 @@ def lowest_path(scenario, case, model, tr, F, base, kept, candidates, stats):
 
 
 #: The DP that charges an interior point of every segment is run (:func:`segment_start`) once the
-#: refinement has raised the force at the poses above the poses' optimum by more than this (relative):
-#: bounding the path then costs force, and another basin may cost less (seed, nothing held: 239.3 N
-#: refined to 260.8 N). On the seed it runs with nothing held only, and under the opposite force with
+#: force along the path after the refinement exceeds the poses' optimum by more than this (relative):
+#: bounding the path then costs force (or the refinement failed), and another basin may cost less
+#: (seed, nothing held: 239.3 N at the poses, refined to 260.8 N along the path). On the seed it runs
+#: with nothing held only, and under the opposite force with
 #: nothing and 31 held (on 14 mm, where it ran everywhere, its path was above the refinement's elsewhere;
 #: its DP, on twice the knots, takes 2 to 6 s).
 SEGMENT_START_RISE = 0.01
@@ -205,11 +209,12 @@ SEGMENT_START_RISE = 0.01
 SEGMENT_START_NEAR = 0.01
 
 
-def segment_start(scenario, case, model, tr, F, base, kept, stats):
+def segment_start(scenario, case, model, tr, F, base, poses_N, kept, stats):
     """The refinement from the paths of the DP that charges one interior point a segment
     (:func:`~prpr_nlp.methods.global_starts.segment_starts`, on ``segment_dp_grid_m``'s grid and on
     ``dp_grid_m``'s), kept if its path is lower than ``kept``'s (``(nlp, force, label, rho1, sign)``, the
-    refinement's result so far).
+    refinement's result so far); run only when ``kept``'s force along the path exceeds ``poses_N``, the
+    poses' optimum, by more than :data:`SEGMENT_START_RISE` (else ``kept`` is returned and no stats).
 
     The poses' optimum has its peaks between the poses, and pinning them one segment at a time raises its
     force at the poses (seed, nothing held: 239.3 N at the poses, 265.8 N along the path, refined to
@@ -223,12 +228,17 @@ def segment_start(scenario, case, model, tr, F, base, kept, stats):
     s = GlobalSettings.of(scenario)
     margin = s.guard_margin
     mine = path_force(model, tr, F, kept[3], s.between_step_samples)
+    if not mine > poses_N * (1 + SEGMENT_START_RISE):
+        return kept
     t0 = time.perf_counter()
-    cells = list(dict.fromkeys([s.segment_dp_grid_m, s.dp_grid_m]))
+    lo, hi = scenario.manipulator.stroke_m
+    # one DP a grid: two cells of the same number of points are one grid (io.scenario checks them so)
+    by_points = {round((hi - lo) / c) + 1: c for c in (s.dp_grid_m, s.segment_dp_grid_m)}
+    cells = sorted(by_points.values(), key=lambda c: c != s.segment_dp_grid_m)
     starts = [(label + ("" if cell == s.dp_grid_m else f"[{grid_label(cell)}]"), r0, sg)
               for cell in cells for label, r0, sg in segment_starts(scenario, case, model, tr, F, 1, cell)]
-    out = stats["segment_dp"] = {"kept_path_N": mine, "grids_m": cells, "dp_s": time.perf_counter() - t0,
-                                 "starts": [], "kept": None}
+    out = stats["segment_dp"] = {"poses_N": poses_N, "kept_path_N": mine, "grids_m": cells,
+                                 "dp_s": time.perf_counter() - t0, "starts": [], "kept": None}
     stats["dp_s"] += out["dp_s"]
     stats["initialiser_s"] += out["dp_s"]
     todo = []
