@@ -195,9 +195,8 @@ def lowest_path(scenario, case, model, tr, F, base, kept, candidates, stats):
 #: force along the path after the refinement exceeds the poses' optimum by more than this (relative):
 #: bounding the path then costs force (or the refinement failed), and another basin may cost less
 #: (seed, nothing held: 239.3 N at the poses, refined to 260.8 N along the path). On the seed it runs
-#: with nothing held only, and under the opposite force with
-#: nothing and 31 held (on 14 mm, where it ran everywhere, its path was above the refinement's elsewhere;
-#: its DP, on twice the knots, takes 2 to 6 s).
+#: with nothing, 31, and 11 and 21 held, and is kept with nothing held; under the opposite force it runs
+#: and is kept with nothing and 31 held (its DPs, on twice the knots, take 2 to 6 s).
 SEGMENT_START_RISE = 0.01
 
 #: A start from the DP that charges an interior point of every segment gets the refinement's points
