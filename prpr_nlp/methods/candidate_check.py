@@ -10,7 +10,7 @@ import time
 import numpy as np
 
 from ..evaluation.feasibility import GUARD_MARGIN_SLACK, feasibility_violation
-from ..evaluation.metrics import forces_at, max_force, pose_table, segment_forces, singularity_crossings
+from ..evaluation.metrics import forces_at, max_force, pose_table, segment_forces, segment_peaks, singularity_crossings
 from .settings import GlobalSettings
 
 #: Time spent in :func:`check` (through the model), reset per case: the stats' ``checks_s``.
@@ -82,6 +82,16 @@ def swing_violation(model, tr, F, rho1, max_leg_swing_deg: float) -> float:
     cos_swing = float(np.cos(np.radians(max_leg_swing_deg)))
     lim = cos_swing * ev["rho2"][1:] * ev["rho2"][:-1] if abs(cos_swing) > 1e-12 else 0.0
     return float(np.max(lim - dots))
+
+
+def peaks(model, tr, F, rho1, samples: int):
+    """:func:`~prpr_nlp.evaluation.metrics.segment_peaks`, its time counted in :data:`CHECK_TIME` (the stats'
+    ``checks_s``)."""
+    t0 = time.perf_counter()
+    try:
+        return segment_peaks(model, tr, F, rho1, samples)
+    finally:
+        CHECK_TIME[0] += time.perf_counter() - t0
 
 
 def points(nlp):

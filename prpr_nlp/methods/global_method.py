@@ -25,14 +25,13 @@ of :mod:`prpr_nlp.methods.lower_bound` goes in the stats.
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 
 from ..evaluation.case_result import Solution
-from ..evaluation.metrics import energy, max_force, pose_table, segment_peaks
+from ..evaluation.metrics import energy, max_force, pose_table
 from .candidate_check import CHECK_TIME as _CHECK_TIME
 from .candidate_check import check as _check
+from .candidate_check import peaks
 from .candidate_check import points as _points
 from .global_starts import best_candidate, global_starts, to_refine
 from .lower_bound import lower_bound
@@ -200,9 +199,7 @@ def run_global(scenario, case, model, tr, F) -> Solution:
         # stage 1's force along the whole path, the reference of stage 2's below: without segment
         # points stage 2 bounds the poses only, and its energy optimum may sit next to a singularity
         # between them (seen: 401 poses, nothing held, 4,500 N between poses for 237.9 N at them)
-        t1 = time.perf_counter()
-        peak1 = stats["stage1_between_N"] = float(segment_peaks(model, tr, F, rho1, s.between_step_samples)[0].max())
-        _CHECK_TIME[0] += time.perf_counter() - t1
+        peak1 = stats["stage1_between_N"] = float(peaks(model, tr, F, rho1, s.between_step_samples)[0].max())
     stats.update(stage1_N=force, stage1_from=label, det_sign=int(sg),
                  stage1_energy_J=energy(pose_table(model, tr, F, rho1)))
     n_seg = len((stats.get("segments") or {}).get("starts", []))

@@ -14,8 +14,8 @@ import time
 
 import numpy as np
 
-from ..evaluation.metrics import segment_peaks
-from .candidate_check import CHECK_TIME, check, crossing_segments, points
+from .candidate_check import CHECK_TIME, check, crossing_segments, peaks, points
+from .dp_initialiser import grid
 from .global_starts import grid_label, segment_starts
 from .settings import GlobalSettings
 from .whole_trajectory import WholeTrajectoryNLP, verdict
@@ -93,9 +93,7 @@ def refine(scenario, case, model, tr, F, nlp, force, label, rho1, sg, stats, low
     best, worse = None, 0
     pending = (np.zeros(0, int), np.zeros(0))  # points the next pass adds: see the end of the loop
     for i in range(s.segment_refine + lowest_path):  # with lowest_path, a last look at the last pass's path
-        t0 = time.perf_counter()
-        peak, u, _ = segment_peaks(model, tr, F, rho1, s.between_step_samples)
-        CHECK_TIME[0] += time.perf_counter() - t0
+        peak, u, _ = peaks(model, tr, F, rho1, s.between_step_samples)
         if lowest_path:
             # the passes' paths are not monotone: a pinned peak moves to the next segment, and a
             # solve may walk to a worse basin (seen: configs/spiral_opposite.yaml, nothing held,
@@ -141,7 +139,7 @@ def refine(scenario, case, model, tr, F, nlp, force, label, rho1, sg, stats, low
             CHECK_TIME[0] += time.perf_counter() - t0
             if cross.size:
                 entry["crossing"] = cross.tolist()[:20]
-                _, u_r, _ = segment_peaks(model, tr, F, r, s.between_step_samples)
+                _, u_r, _ = peaks(model, tr, F, r, s.between_step_samples)
                 pending = with_peaks(nlp2, cross, u_r)
                 continue
         if res is None or not st["success"]:
@@ -156,11 +154,7 @@ def refine(scenario, case, model, tr, F, nlp, force, label, rho1, sg, stats, low
 
 def path_force(model, tr, F, rho1, samples: int) -> float:
     """The largest force along the whole path (the poses and the segments between them)."""
-    t0 = time.perf_counter()
-    try:
-        return float(segment_peaks(model, tr, F, rho1, samples)[0].max())
-    finally:
-        CHECK_TIME[0] += time.perf_counter() - t0
+    return float(peaks(model, tr, F, rho1, samples)[0].max())
 
 
 def lowest_path(scenario, case, model, tr, F, base, kept, candidates, stats):
@@ -230,9 +224,8 @@ def segment_start(scenario, case, model, tr, F, base, poses_N, kept, stats):
     if not mine > poses_N * (1 + SEGMENT_START_RISE):
         return kept
     t0 = time.perf_counter()
-    lo, hi = scenario.manipulator.stroke_m
     # one DP a grid: two cells of the same number of points are one grid (io.scenario checks them so)
-    by_points = {round((hi - lo) / c) + 1: c for c in (s.dp_grid_m, s.segment_dp_grid_m)}
+    by_points = {grid(scenario.manipulator.stroke_m, c).size: c for c in (s.dp_grid_m, s.segment_dp_grid_m)}
     cells = sorted(by_points.values(), key=lambda c: c != s.segment_dp_grid_m)
     starts = [(label + ("" if cell == s.dp_grid_m else f"[{grid_label(cell)}]"), r0, sg)
               for cell in cells for label, r0, sg in segment_starts(scenario, case, model, tr, F, 1, cell)]
@@ -248,9 +241,7 @@ def segment_start(scenario, case, model, tr, F, base, poses_N, kept, stats):
         if chk is None:
             entry["verified"] = False
             continue
-        t0 = time.perf_counter()
-        peak, u, _ = segment_peaks(model, tr, F, r0, s.between_step_samples)
-        CHECK_TIME[0] += time.perf_counter() - t0
+        peak, u, _ = peaks(model, tr, F, r0, s.between_step_samples)
         entry.update(verified=True, start_N=chk[0], start_path_N=float(peak.max()))
         todo.append((entry["start_path_N"], len(todo), entry, r0, chk, peak, u))
     best = kept, mine
