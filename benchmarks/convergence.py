@@ -246,7 +246,7 @@ def write(name: str, title: str, rows: list[list], text: str, started: str, show
     """The layout of benchmarks/run.py's ``write_table``, with forces and energies to 0.01 (its four
     significant digits would hide the changes this study measures); the CSV keeps every digit."""
     OUT.mkdir(parents=True, exist_ok=True)
-    with open(OUT / f"{name}.csv", "w", newline="") as fh:
+    with open(OUT / f"{name}.csv", "w", newline="", encoding="utf-8") as fh:
         w = csv.writer(fh)
         w.writerow(HEADER)
         w.writerows([["" if v is None else v for v in r] for r in rows])
@@ -264,7 +264,7 @@ def write(name: str, title: str, rows: list[list], text: str, started: str, show
           "|" + "---|" * len(HEADER)] + ["| " + " | ".join(fmt(h, v) for h, v in zip(HEADER, r)) + " |" for r in rows]
     md += ["", text]
     out = "\n".join(md) + "\n"
-    (OUT / f"{name}.md").write_text(out)
+    (OUT / f"{name}.md").write_text(out, encoding="utf-8")
     if show:
         print(out)
 

@@ -51,7 +51,7 @@ def machine() -> str:
 
 def write_table(name: str, title: str, header: list[str], rows: list[list], note: str = "") -> None:
     OUT.mkdir(parents=True, exist_ok=True)
-    with open(OUT / f"{name}.csv", "w", newline="") as fh:
+    with open(OUT / f"{name}.csv", "w", newline="", encoding="utf-8") as fh:
         w = csv.writer(fh)
         w.writerow(header)
         w.writerows(rows)
@@ -61,7 +61,7 @@ def write_table(name: str, title: str, header: list[str], rows: list[list], note
     if note:
         md += ["", note]
     text = "\n".join(md) + "\n"
-    (OUT / f"{name}.md").write_text(text)
+    (OUT / f"{name}.md").write_text(text, encoding="utf-8")
     print(text)
 
 
@@ -145,7 +145,7 @@ def bench_table1(repeats: int) -> None:
                                     "--out", tmp, "--methods", methods, "--quiet", "--jobs", jobs], check=True,
                                    cwd=ROOT)
                     walls.append(time.perf_counter() - t0)
-                    runs.append(json.loads((Path(tmp) / "summary.json").read_text())["cases"])
+                    runs.append(json.loads((Path(tmp) / "summary.json").read_text(encoding="utf-8"))["cases"])
             cases = runs[-1]
             serial = serial or runs  # per-case times from the --jobs 1 runs: no other case shares the cores
             key = lambda r: [(c["case"], c["max_force_N"], c["energy_J"], c["initial_rho1_m"]) for c in r]
@@ -323,7 +323,7 @@ def _scale_one(method: str, poses: int, repeats: int) -> dict:
     from prpr_nlp.methods.dp_initialiser import dp_paths, within_speed_limit
     from prpr_nlp.methods.whole_trajectory import WholeTrajectoryNLP
 
-    raw = yaml.safe_load((ROOT / "configs" / "spiral.yaml").read_text())
+    raw = yaml.safe_load((ROOT / "configs" / "spiral.yaml").read_text(encoding="utf-8"))
     raw["trajectory"]["poses"] = poses
     sc = S.from_dict(raw)
     tr = sc.build_trajectory()
@@ -419,7 +419,7 @@ def _case_one(poses: int, repeats: int) -> dict:
 
     from prpr_nlp.runner import run_case  # as the command line runs it: in the canonical frame, checked
 
-    raw = yaml.safe_load((ROOT / "configs" / "spiral.yaml").read_text())
+    raw = yaml.safe_load((ROOT / "configs" / "spiral.yaml").read_text(encoding="utf-8"))
     raw["trajectory"]["poses"] = poses
     sc = S.from_dict(raw)
     tr = sc.build_trajectory()
@@ -498,7 +498,7 @@ def main(argv=None) -> int:
         print(json.dumps(_case_one(int(args.args[0]), args.repeats or 1)))
         return 0
     if args.suite == "_scaling_table":  # internal: the table again from benchmarks/results/scaling.csv
-        with open(OUT / "scaling.csv", newline="") as fh:
+        with open(OUT / "scaling.csv", newline="", encoding="utf-8") as fh:
             body = list(csv.reader(fh))[1:]
         rows = [[r[0], int(r[1]), *map(float, r[2:5]), int(r[5]), *map(float, r[6:8]), r[8]] for r in body]
         scaling_table(rows, args.repeats or 1)

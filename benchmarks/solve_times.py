@@ -31,7 +31,7 @@ def summaries(folder: Path) -> list[Path]:
 def solves(summary: Path):
     """(solve_s, iterations, verdict, point, case, phase) of every IPOPT solve of every global case."""
     point = summary.parent.name
-    for c in json.loads(summary.read_text())["cases"]:
+    for c in json.loads(summary.read_text(encoding="utf-8"))["cases"]:
         st = c.get("stats") or {}
         if c.get("method") != "global":
             continue

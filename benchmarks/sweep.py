@@ -88,7 +88,7 @@ def main(argv=None) -> int:
                      round(statistics.median(run_c), 1), "yes" if same else "NO"])
         print(" | ".join(map(str, rows[-1])), flush=True)
     OUT.mkdir(parents=True, exist_ok=True)
-    with open(OUT / "sweep.csv", "w", newline="") as fh:
+    with open(OUT / "sweep.csv", "w", newline="", encoding="utf-8") as fh:
         w = csv.writer(fh)
         w.writerow(header)
         w.writerows(rows)

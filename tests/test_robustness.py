@@ -298,3 +298,19 @@ def test_an_interrupted_parallel_run_releases_its_pool_before_it_raises():
         run_cases(sc, sc.cases, tr, sc.build_wrench(tr), 2, stop)
     assert len(seen) == 1
     assert not [t for t in threading.enumerate() if isinstance(t, _ExecutorManagerThread) and t.is_alive()]
+
+
+def test_a_non_ascii_name_is_written_as_utf8_under_an_ascii_locale(tmp_path):
+    # the scenario is read as UTF-8 whatever the locale; its name reaches report.md, which was written in the
+    # locale's encoding: under LC_ALL=C (no coercion, no UTF-8 mode) a UnicodeEncodeError and a traceback
+    scenario = tmp_path / "s.yaml"
+    scenario.write_bytes("name: essai-é-ü\ntrajectory: {kind: spiral, poses: 41}\ncases:\n"
+                         "  - {method: evaluate, initial_rho1_m: [0.29, 0.29, 0.29]}\n".encode("utf-8"))
+    out = tmp_path / "out"
+    env = dict(os.environ, MPLBACKEND="Agg", LC_ALL="C", LANG="C", PYTHONUTF8="0", PYTHONCOERCECLOCALE="0")
+    p = subprocess.run([sys.executable, "-m", "prpr_nlp", "run", str(scenario), "--out", str(out)],
+                       capture_output=True, text=True, env=env, timeout=120)
+    assert p.returncode == 0, p.stderr
+    assert "Traceback" not in p.stderr
+    assert "essai-é-ü" in (out / "report.md").read_bytes().decode("utf-8")
+    assert json.loads((out / "summary.json").read_bytes().decode("utf-8"))["scenario"]["name"] == "essai-é-ü"

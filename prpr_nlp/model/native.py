@@ -142,7 +142,7 @@ def _cached_bytes(lib: Path) -> bytes | None:
     """The cached library's bytes if its record names this key and their hash: else None (missing,
     truncated, another key's, half written), and the caller makes it again."""
     try:
-        key, digest = _record(lib).read_text().split()
+        key, digest = _record(lib).read_text(encoding="utf-8").split()
         data = lib.read_bytes()
     except (OSError, ValueError):
         return None
@@ -197,11 +197,11 @@ def _build(code: str, lib: Path, cc: str) -> bytes:
     finds the record finds its library whole)."""
     with tempfile.TemporaryDirectory(dir=lib.parent, prefix=".build-") as tmp:
         c_file, so_file, rec = Path(tmp) / "f.c", Path(tmp) / "f.so", Path(tmp) / "f.sha256"
-        c_file.write_text(code)
+        c_file.write_text(code, encoding="utf-8")
         subprocess.run([cc, *FLAGS, str(c_file), "-o", str(so_file), "-lm"], check=True, capture_output=True,
                        timeout=COMPILE_TIMEOUT_S)
         data = so_file.read_bytes()
-        rec.write_text(f"{_key(lib)} {hashlib.sha256(data).hexdigest()}\n")
+        rec.write_text(f"{_key(lib)} {hashlib.sha256(data).hexdigest()}\n", encoding="utf-8")
         so_file.chmod(0o600)
         rec.chmod(0o600)
         os.replace(so_file, lib)

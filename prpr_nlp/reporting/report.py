@@ -167,7 +167,7 @@ def report_markdown(summary: dict, figures: list[str], has_table1: bool) -> str:
 
 def write_report(out_dir) -> None:
     out = Path(out_dir)
-    summary = json.loads((out / "summary.json").read_text())
+    summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
     fig_dir = out / "figures"
     figures = sorted(p.name for p in fig_dir.iterdir() if p.is_file()) if fig_dir.is_dir() else []
     atomic_write_text(out / "report.md", report_markdown(summary, figures, (out / "table1.md").is_file()))

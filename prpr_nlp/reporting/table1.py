@@ -120,5 +120,5 @@ def table1_markdown(summary: dict) -> str:
 def write_table1(out_dir) -> None:
     """``DIR/table1.md`` from ``DIR/summary.json`` (so it can be redrawn without solving)."""
     out = Path(out_dir)
-    summary = json.loads((out / "summary.json").read_text())
+    summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
     atomic_write_text(out / "table1.md", table1_markdown(summary))

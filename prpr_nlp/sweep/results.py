@@ -143,7 +143,7 @@ def write_manifest(out, spec) -> None:
 def read_manifest(out) -> dict:
     f = Path(out) / "sweep.json"
     try:
-        doc = json.loads(f.read_text())
+        doc = json.loads(f.read_text(encoding="utf-8"))
     except (OSError, ValueError) as exc:
         raise ResultsError("sweep", f"cannot read sweep.json ({exc})", str(f)) from None
     if not isinstance(doc, dict) or not {"name", "hash", "mode", "keys", "points"} <= set(doc):
