@@ -376,21 +376,38 @@ def test_stage2_refines_where_it_raises_the_path(monkeypatch):
     assert r.max_force_between_steps_N <= st["stage1_between_N"] * (1 + slack) * (1 + tol) * (1 + 1e-9)
 
 
-@pytest.mark.slow  # 201 poses: the unit tests' are 41 to 101
-def test_a_refinement_pass_that_crosses_a_singularity_pins_that_segment_too():
-    """201 poses of the seed, 21 held: the poses' optimum has 1,912 N between two poses; the first
-    pass's solution changes the sign of det(J2) on the next segment. It is not kept, and the next
-    pass, from the last verified solution, puts points there too: the path ends within 1 % of the
-    force the NLP bounds, at the poses and the points (before, the refinement stopped: 1,912 N along
-    the path for 242.1 N at the poses)."""
+def test_a_refinement_pass_that_crosses_a_singularity_pins_that_segment_too(monkeypatch):
+    """A pass whose solution changes the sign of det(J2) on a segment without points is not kept, and the
+    next pass, from the last verified solution, puts points on that segment too. Seen on 201 poses of the
+    seed with 21 held (1,912 N along the path for 242.1 N at the poses), which no longer crosses since the
+    canonical frame's rounding: here the first pass's solution is made to fail its check and to cross on
+    segment 50 of 101 poses, far from the peaks the refinement pins."""
     from prpr_nlp import api
-    d = spiral_dict(201, refine=True)
+    from prpr_nlp.methods import refinement
+    calls, built = [], []
+    check, build = refinement.check, refinement.build
+
+    def failing_once(*a, **k):  # the first pass's solution, the first check refine makes
+        calls.append(1)
+        return None if len(calls) == 1 else check(*a, **k)
+
+    def spy(scenario, case, model, tr, F, extra=None, points=None):
+        if extra is not None:  # a pass's NLP (not the poses' own)
+            built.append(np.asarray(extra[0]))
+        return build(scenario, case, model, tr, F, extra, points)
+
+    monkeypatch.setattr(refinement, "check", failing_once)
+    monkeypatch.setattr(refinement, "build", spy)
+    monkeypatch.setattr(refinement, "crossing_segments", lambda *a, **k: np.array([50]))
+    d = spiral_dict(101, refine=True)
     d["solver"].update(lower_bound=False, second_stage="none")
-    r = api.solve(S.from_dict(d), "global", ["21"])
+    r = api.solve(S.from_dict(d), "global", [])
     first, second = r.stats["segment_refine"][:2]
-    assert r.ok and first["crossing"] and first["after_N"] is None and first["result_N"] is None
-    assert second["points"] > first["points"] and second["result_N"] is not None
-    assert r.max_force_between_steps_N <= 1.01 * r.stats["stage1_N"] < 400.0 and r.max_force_N < 400.0
+    assert first["crossing"] == [50] and first["after_N"] is None and first["result_N"] is None
+    assert second["points"] > first["points"]
+    # the first pass's NLP has no point on segments 49 to 51; the second's has its own and those
+    assert not np.isin([49, 50, 51], built[0]).any() and np.isin([49, 50, 51], built[1]).all()
+    assert r.ok and np.isfinite(r.max_force_N)
 
 
 @pytest.mark.parametrize("poses,parts", [(2, 1), (2, 3), (41, 2), (41, 5)])
@@ -854,6 +871,20 @@ def test_no_segment_aware_dp_where_the_refinement_costs_no_force():
     r = _global_cases(d, [()])[0]
     assert r.ok and "segment_dp" not in r.stats and r.stats["segment_refine"]
     assert r.max_force_between_steps_N <= 1.01 * r.stats["segment_refine"][0]["t_N"]
+    # the result is the poses' own solution: final_solve_s is its solve's time
+    start = next(x for x in r.stats["starts"] if f"ipopt[{x['start']}]" == r.stats["stage1_from"])
+    assert r.stats["final_solve_s"] == start["solve_s"] > 0
+
+
+def test_final_solve_s_is_the_time_of_the_refinement_pass_kept():
+    """101 poses of the seed, nothing held: the result is a refinement pass's solution (``refined[...]``),
+    and ``final_solve_s`` that pass's IPOPT time (it was 0.0 for every refined result)."""
+    d = spiral_dict(101, refine=True)
+    d["solver"].update(lower_bound=False, second_stage="none")
+    r = _global_cases(d, [()])[0]
+    kept = [p for p in r.stats["segment_refine"] if p.get("kept_as") == r.stats["stage1_from"]]
+    assert r.ok and r.stats["stage1_from"].startswith("refined[") and len(kept) == 1
+    assert r.stats["final_solve_s"] == kept[0]["solve_s"] > 0
 
 
 def test_the_segment_dps_path_is_solved_refined_and_kept_when_its_path_is_lower():

@@ -49,6 +49,28 @@ def _unsuccessful(ipopt_status: str) -> str:
 
 
 
+def _final_solve_s(stats, label: str) -> float:
+    """The IPOPT time of the solve whose solution stage 1 kept (``label``, ``stage1_from``): a stage-1 start's
+    (``ipopt[...]``), a segments' start's (``segments[...]``) or a refinement pass's (its ``kept_as``, at any
+    depth of the stats); 0.0 when the result is a start itself."""
+    for x in stats.get("starts", []):
+        if f"ipopt[{x['start']}]" == label:
+            return x["solve_s"]
+    for x in (stats.get("segments") or {}).get("starts", []):
+        if f"segments[{x['start']}]" == label:
+            return x["solve_s"]
+    todo = list(stats.values())
+    while todo:
+        x = todo.pop()
+        if isinstance(x, dict):
+            if x.get("kept_as") == label:
+                return x["solve_s"]
+            todo.extend(x.values())
+        elif isinstance(x, list):
+            todo.extend(x)
+    return 0.0
+
+
 def _best_start(scenario, model, tr, F, nlp, candidates) -> float:
     """The best start's force measured at ``nlp``'s points too (stage 2's cap; inf if none passes)."""
     margin = GlobalSettings.of(scenario).guard_margin
@@ -216,9 +238,7 @@ def run_global(scenario, case, model, tr, F) -> Solution:
         stats["det_sign"] = int(sg)  # the result's: stage 2 may start from a candidate of the other sign
     stats["build_s"] = sum(n.build_s for n in BUILT)
     BUILT.clear()
-    seg_tried = (stats.get("segments") or {}).get("starts", [])
-    stats["final_solve_s"] = next((x["solve_s"] for x in tried if f"ipopt[{x['start']}]" == label),
-                                  next((x["solve_s"] for x in seg_tried if f"segments[{x['start']}]" == label), 0.0))
+    stats["final_solve_s"] = _final_solve_s(stats, label)
     if s.lower_bound:
         # the grid search's figure is the value of a point of the relaxation: an upper estimate of its
         # value, once above a point found later (section 15 of docs/whole_trajectory_evidence.md); only

@@ -78,6 +78,30 @@ def with_peaks(nlp, bad, u):
             np.concatenate([nlp.segment_u, u[bad], np.tile(dense, bad.size)]))
 
 
+def solve_retried(scenario, model, tr, F, nlp, rho1, sg, stats, entry):
+    """Stage 1 on ``nlp`` from ``rho1``, warm, with IPOPT's monotone update, and, when IPOPT did not converge
+    (but was neither stopped by the divergence monitor nor by the wall-time net), again with its adaptive
+    one, kept if that converges to a verified solution, as stage 1's starts are. Returns ``(rho1, IPOPT's
+    stats, check)``; ``entry`` gets :func:`record`'s fields (and ``monotone``/``adaptive``, ``update``).
+    Why: configs/spiral_opposite.yaml, 31 held: the first pass ran out of its 500 iterations, and the
+    poses' optimum was kept, 2.6 % above its poses along the path."""
+    margin = GlobalSettings.of(scenario).guard_margin
+    r, _, st = nlp.solve(rho1, sg, stage=0, warm=True, monotone=True)
+    res = check(model, tr, F, r, scenario, margin, points(nlp))
+    stats["stage1_solve_s"] += st["solve_s"]
+    if not st["success"] and not st["multipliers_diverging"] and st["return_status"] != "Maximum_WallTime_Exceeded":
+        r2, _, st2 = nlp.solve(rho1, sg, stage=0, warm=True, monotone=False)
+        res2 = check(model, tr, F, r2, scenario, margin, points(nlp))
+        stats["stage1_solve_s"] += st2["solve_s"]
+        if st2["success"] and res2 is not None:
+            entry.update(monotone=record(st, res), update="adaptive")
+            r, st, res = r2, st2, res2
+        else:
+            entry["adaptive"] = record(st2, res2)
+    entry.update(record(st, res))
+    return r, st, res
+
+
 def refine(scenario, case, model, tr, F, nlp, force, label, rho1, sg, stats, lowest_path: bool = False):
     """Mesh refinement: while some segment's between-pose force (as
     :func:`~prpr_nlp.results.max_force_between_steps` finds it) exceeds ``t`` by more
@@ -88,7 +112,6 @@ def refine(scenario, case, model, tr, F, nlp, force, label, rho1, sg, stats, low
     (``stats["segment_refine_kept"]``: the passes behind it), stopping once :data:`REFINE_PATIENCE`
     passes in a row found no lower one."""
     s = GlobalSettings.of(scenario)
-    margin = s.guard_margin
     passes = []
     best, worse = None, 0
     pending = (np.zeros(0, int), np.zeros(0))  # points the next pass adds: see the end of the loop
@@ -113,23 +136,8 @@ def refine(scenario, case, model, tr, F, nlp, force, label, rho1, sg, stats, low
             break
         k, uu = with_peaks(nlp, bad, u)
         nlp2 = build(scenario, case, model, tr, F, (np.concatenate([k, pending[0]]), np.concatenate([uu, pending[1]])))
-        r, _, st = nlp2.solve(rho1, sg, stage=0, warm=True, monotone=True)
-        res = check(model, tr, F, r, scenario, margin, points(nlp2))
-        stats["stage1_solve_s"] += st["solve_s"]
-        if not st["success"] and not st["multipliers_diverging"] and st["return_status"] != "Maximum_WallTime_Exceeded":
-            # as stage 1's starts: again with IPOPT's adaptive update, kept if it converges to a verified
-            # solution (configs/spiral_opposite.yaml, 31 held: the first pass ran out of its 500 iterations,
-            # and the poses' optimum was kept, 2.6 % above its poses along the path)
-            r2, _, st2 = nlp2.solve(rho1, sg, stage=0, warm=True, monotone=False)
-            res2 = check(model, tr, F, r2, scenario, margin, points(nlp2))
-            stats["stage1_solve_s"] += st2["solve_s"]
-            if st2["success"] and res2 is not None:
-                entry["monotone"] = record(st, res)
-                r, st, res = r2, st2, res2
-                entry["update"] = "adaptive"
-            else:
-                entry["adaptive"] = record(st2, res2)
-        entry.update(record(st, res), build_s=nlp2.build_s, points=nlp2.n_segment_points)
+        r, st, res = solve_retried(scenario, model, tr, F, nlp2, rho1, sg, stats, entry)
+        entry.update(build_s=nlp2.build_s, points=nlp2.n_segment_points)
         if res is None and st["success"]:
             # the solve changed the sign of det(J2) on a segment without points (201 poses of the seed,
             # 21 held: the segment next to the one pinned): the next pass, from the last verified
@@ -145,6 +153,7 @@ def refine(scenario, case, model, tr, F, nlp, force, label, rho1, sg, stats, low
         if res is None or not st["success"]:
             break  # keep the last verified solution (its NLP has fewer points)
         nlp, force, label, rho1, sg = nlp2, res[0], f"refined[{label}]", r, res[1]
+        entry["kept_as"] = label  # the label its solution goes by (the stats' final_solve_s finds it so)
         pending = (np.zeros(0, int), np.zeros(0))
     stats["segment_refine"] = passes
     if lowest_path and best is not None:
@@ -251,13 +260,13 @@ def segment_start(scenario, case, model, tr, F, base, poses_N, kept, stats):
         label = entry["start"]
         near = np.flatnonzero(peak >= chk[0] * (1 - SEGMENT_START_NEAR))
         nlp = build(scenario, case, model, tr, F, with_peaks(base, near, u))
-        r, _, st = nlp.solve(r0, chk[1], stage=0, warm=True, monotone=True)
-        res = check(model, tr, F, r, scenario, margin, points(nlp))
-        stats["stage1_solve_s"] += st["solve_s"]
-        entry.update(record(st, res), near_segments=int(near.size), points=nlp.n_segment_points, build_s=nlp.build_s)
+        r, st, res = solve_retried(scenario, model, tr, F, nlp, r0, chk[1], stats, entry)
+        entry.update(near_segments=int(near.size), points=nlp.n_segment_points, build_s=nlp.build_s)
         # the start itself is verified: from it, if IPOPT's solution is not
         start = ((nlp, res[0], f"segments[{label}]", r, res[1]) if res is not None and st["success"]
                  else (base, chk[0], label, r0, chk[1]))
+        if start[0] is nlp:
+            entry["kept_as"] = start[2]
         sub = {"stage1_solve_s": 0.0}
         got = refine(scenario, case, model, tr, F, *start, sub, lowest_path=True)
         stats["stage1_solve_s"] += sub["stage1_solve_s"]
