@@ -14,6 +14,16 @@ ROOT = Path(__file__).resolve().parents[1]
 SPIRAL = ROOT / "configs" / "spiral.yaml"
 
 
+@pytest.fixture(autouse=True)
+def _bound_in_the_case(monkeypatch):
+    """In this test process, method global's lower bound runs in the case, at its end, not in a child
+    process beside it (prpr_nlp.methods.bound_process): the tests that patch the bound's code patch this
+    process's, and a child would add its start to every short case. tests/test_bound_process.py runs the
+    child; the command line's tests run it as a user does."""
+    from prpr_nlp.methods import bound_process
+    monkeypatch.setattr(bound_process, "ENABLED", False)
+
+
 def spiral_dict(poses=None, certify=False, refine=False, **sections):
     """configs/spiral.yaml as a dict, with optional section overrides; without the certified bound
     unless ``certify`` (seconds to a minute a case with held lengths: tests/test_certificate.py and the

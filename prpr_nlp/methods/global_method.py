@@ -29,12 +29,12 @@ import numpy as np
 
 from ..evaluation.case_result import Solution
 from ..evaluation.metrics import energy, max_force, pose_table
+from .bound_process import Beside
 from .candidate_check import CHECK_TIME as _CHECK_TIME
 from .candidate_check import check as _check
 from .candidate_check import peaks
 from .candidate_check import points as _points
 from .global_starts import best_candidate, global_starts, to_refine
-from .lower_bound import lower_bound
 from .refinement import BUILT, build, lowest_path, record, refine, segment_start, with_peaks
 from .settings import GlobalSettings
 from .stage2 import BUDGET_STATUSES, solve_stage2
@@ -131,6 +131,11 @@ def _segments(scenario, case, model, tr, F, segment_starts, poses_best, candidat
 
 
 def run_global(scenario, case, model, tr, F) -> Solution:
+    with Beside() as bound:  # the lower bound's child, if any, ends with the case however it ends
+        return _run_global(scenario, case, model, tr, F, bound)
+
+
+def _run_global(scenario, case, model, tr, F, bound: Beside) -> Solution:
     F = canonical_wrench(F)
     s = GlobalSettings.of(scenario)
     margin = s.guard_margin
@@ -191,6 +196,8 @@ def run_global(scenario, case, model, tr, F) -> Solution:
         return Solution(rho1=np.zeros((0, 3)), status=f"failed: IPOPT {last}",
                         message="no feasible, singularity-consistent start or IPOPT solution", stats=stats)
     force, label, rho1, sg = best_candidate(candidates)
+    if s.lower_bound:  # its inputs are fixed from here: beside the rest of the case where it may (bound_process)
+        bound.start(scenario, case, model, tr, F, (rho1, sg), [(c[2], c[3]) for c in candidates])
     # ... and never above the best feasible, consistent start: the result is no worse than it
     best_start = min((c[0] for c in candidates if not c[1].startswith("ipopt[")), default=np.inf)
     if s.segment_points:
@@ -243,9 +250,13 @@ def run_global(scenario, case, model, tr, F) -> Solution:
         # the grid search's figure is the value of a point of the relaxation: an upper estimate of its
         # value, once above a point found later (section 15 of docs/whole_trajectory_evidence.md); only
         # the certificate's is a lower bound
-        point, proved = lower_bound(scenario, case, model, tr, F, stats, (rho1, sg),
-                                    [(c[2], c[3]) for c in candidates])
-        result = max_force(pose_table(model, tr, F, rho1))
+        point, proved = bound.finish(stats)
+        steps = pose_table(model, tr, F, rho1)
+        result = max_force(steps)
+        if point is not None and np.all(sg * steps["det_J2"] >= margin - 1e-6):
+            # the result keeps its sign at every pose: a point of the relaxation too, and its force a value
+            # of it (the bound's inputs are stage 1's, on the poses; the result may come after them)
+            point = min(point, result)
         stats["relaxation_point_N"] = point
         stats["lower_bound_N"] = proved
         stats["gap"] = None if proved is None else (result - proved) / result
