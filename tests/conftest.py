@@ -99,17 +99,22 @@ def recheck_case(entry: dict, out, scenario: dict, consistent: bool = False):
 
 # The command line (``python -c SIGNAL_WHILE_SPAWNING SIGTERM run ...``), with a signal to itself right after
 # the first worker process is launched and before it is written its start: the window where a signal used to
-# leave a worker's traceback (run --jobs) or a half-started cluster (sweep)
+# leave a worker's traceback (run --jobs) or a half-started cluster (sweep). ``SIGINT:group`` sends it to the
+# whole process group instead, as Ctrl-C in a terminal: the worker just launched gets it too
 SIGNAL_WHILE_SPAWNING = """
 import os, signal, sys
 from multiprocessing import util
 from prpr_nlp.cli import main
 launch, sent = util.spawnv_passfds, []
+name, _, to = sys.argv[1].partition(":")
 def spawnv_passfds(path, args, passfds):
     pid = launch(path, args, passfds)
     if "--multiprocessing-fork" in args and not sent:
         sent.append(pid)
-        os.kill(os.getpid(), getattr(signal, sys.argv[1]))
+        if to == "group":
+            os.killpg(0, getattr(signal, name))
+        else:
+            os.kill(os.getpid(), getattr(signal, name))
     return pid
 util.spawnv_passfds = spawnv_passfds
 sys.exit(main(sys.argv[2:], process=True))

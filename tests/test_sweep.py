@@ -222,8 +222,8 @@ def dask_processes():
         stop(procs)
 
 
-def test_sweep_on_a_scheduler_with_a_worker_killed_equals_plain_runs(tmp_path, dask_processes):
-    address, procs = dask_processes
+def _sweep_past_its_first_point(tmp_path, address):
+    """The sweep of :func:`sweep_dict` on the scheduler at ``address``, once its first point is written."""
     f = write_yaml(tmp_path / "s.yaml", sweep_dict())
     out = tmp_path / "out"
     sweep = subprocess.Popen([sys.executable, "-m", "prpr_nlp", "sweep", str(f), "--out", str(out),
@@ -235,6 +235,16 @@ def test_sweep_on_a_scheduler_with_a_worker_killed_equals_plain_runs(tmp_path, d
             assert sweep.poll() is None, sweep.communicate()
             assert time.time() < deadline
             time.sleep(0.1)
+    except BaseException:
+        stop([sweep])
+        raise
+    return f, out, sweep
+
+
+def test_sweep_on_a_scheduler_with_a_worker_killed_equals_plain_runs(tmp_path, dask_processes):
+    address, procs = dask_processes
+    f, out, sweep = _sweep_past_its_first_point(tmp_path, address)
+    try:
         victim = procs[1]
         victim.kill()  # a worker lost mid-sweep: Dask reruns its task on the other worker
         victim.wait(timeout=10)
@@ -250,6 +260,32 @@ def test_sweep_on_a_scheduler_with_a_worker_killed_equals_plain_runs(tmp_path, d
     assert "failed" not in (out / "sweep.csv").read_text()
     for point in load_sweep(f).points:
         assert_point_equals_run(out / "points" / point.id, point.scenario)
+
+
+@pytest.mark.parametrize("how", [signal.SIGKILL, signal.SIGTERM], ids=["killed", "stopped"])
+def test_a_scheduler_lost_mid_sweep_is_one_line_and_keeps_the_finished_points(tmp_path, dask_processes, how):
+    """The scheduler killed (or stopped) after the first point: exit 2 and one line of the sweep's own, the
+    finished points kept (was: Dask's tracebacks and log lines, every case left marked lost, figures drawn
+    and exit 0)."""
+    address, procs = dask_processes
+    _, out, sweep = _sweep_past_its_first_point(tmp_path, address)
+    try:
+        procs[0].send_signal(how)
+        _, err = sweep.communicate(timeout=120)
+    finally:
+        stop([sweep])
+        for worker in procs[1:]:  # workers without a scheduler take 10 s each to give in to SIGTERM
+            worker.kill()
+    assert sweep.returncode == 2, err
+    assert "Traceback" not in err and "distributed." not in err, err
+    done = sorted(d.name for d in (out / "points").iterdir())
+    assert "platform_side_m=0.04" in done and len(done) < 3
+    lines = err.strip().splitlines()
+    assert lines[-1] == (f"error: lost the Dask scheduler {address} mid-sweep: {len(done)} of 3 points written to "
+                         f"{out}/points; rerun with --resume to finish"), err
+    assert all(line.startswith(("connected to", "[")) for line in lines[:-1]), err  # no warning of lost cases
+    assert len((out / "sweep.csv").read_text().splitlines()) == 1 + 4 * len(done)
+    assert not (out / "figures").exists()  # the sweep stopped there: no figures drawn
 
 
 # --- a local cluster: resume, plot and Ctrl-C ----------------------------------------------------------
@@ -373,13 +409,15 @@ def test_a_failing_task_is_recorded_and_the_sweep_goes_on(tmp_path):
     assert "failed: " in (tmp_path / "out" / "sweep.csv").read_text()
 
 
-def test_a_signal_while_the_local_cluster_starts_stops_the_sweep(tmp_path):
+@pytest.mark.parametrize("sig", ["SIGTERM", "SIGINT:group"])
+def test_a_signal_while_the_local_cluster_starts_stops_the_sweep(tmp_path, sig):
     """A SIGTERM while the local cluster launches its worker stops the sweep with 130 and one line, and the
-    cluster is closed (was: a cluster half started, whose closing at exit failed with a traceback). Not a
-    Ctrl-C: it is ignored there (sweep.engine._workers_ignore_ctrl_c)."""
+    cluster is closed (was: a cluster half started, whose closing at exit failed with a traceback). A Ctrl-C
+    there, to the whole process group, the same (was: ignored there, the sweep ran to its end, exit 0); that the
+    workers never get SIGINT is test_ctrl_c_exits_130_keeps_finished_points_and_stops_the_cluster's."""
     f = write_yaml(tmp_path / "s.yaml", sweep_dict(methods=["ppmp"]))
     out = tmp_path / "out"
-    p = subprocess.Popen([sys.executable, "-c", SIGNAL_WHILE_SPAWNING, "SIGTERM", "sweep", str(f), "--out", str(out),
+    p = subprocess.Popen([sys.executable, "-c", SIGNAL_WHILE_SPAWNING, sig, "sweep", str(f), "--out", str(out),
                           "--workers", "1"], env=env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                          start_new_session=True)
     try:

@@ -2,7 +2,8 @@
 
 Registered by :mod:`prpr_nlp.cli` (``add_parser``) and dispatched to :func:`cmd_sweep`.
 Exit status as for ``run``: 0 done, 2 a bad sweep file, point or option (one line,
-nothing written) or Dask not installed, 130 interrupted (finished points kept).
+nothing written), Dask not installed or the scheduler lost mid-sweep (one line, finished
+points kept), 130 interrupted (finished points kept).
 """
 
 from __future__ import annotations

@@ -8,17 +8,19 @@ point's folder ``DIR/points/<point-id>/`` is written, atomically, as soon as all
 cases are in: the same files ``run`` writes, from the same numbers.
 
 Faults: a task that raises becomes a case with a ``failed: ...`` status, one that Dask gives up on
-after workers died running it or loses with its scheduler a case whose worker died (run again on
-resume), and the sweep goes on; a worker lost
-mid-task has its tasks rerun elsewhere by Dask. Ctrl-C or SIGTERM cancels what is
-queued, keeps the finished points and raises :class:`SweepInterrupted`.
+after workers died running it a case whose worker died (run again on resume), and the sweep goes on;
+a worker lost mid-task has its tasks rerun elsewhere by Dask. A scheduler lost mid-sweep (taking every
+queued task with it), Ctrl-C or SIGTERM: the finished points are kept, :class:`SchedulerLost` or
+:class:`SweepInterrupted` raised.
 """
 
 from __future__ import annotations
 
-from contextlib import contextmanager
+from concurrent.futures import CancelledError
+from contextlib import contextmanager, nullcontext
 import json
 import logging
+from multiprocessing import resource_tracker
 import os
 from pathlib import Path
 import shutil
@@ -52,6 +54,16 @@ class SweepInterrupted(PrprError, KeyboardInterrupt):
         self.result = result
 
 
+class SchedulerLost(PrprError):
+    """The remote scheduler went away mid-sweep; ``result`` holds the finished points (also on disk)."""
+
+    def __init__(self, scheduler: str, result: SweepResult):
+        n = f"{len(result.points)} of {len(result.spec.points)}"
+        super().__init__(f"lost the Dask scheduler {scheduler or 'of the local cluster'} mid-sweep: {n} points "
+                         f"written to {result.out}/points; rerun with --resume to finish")
+        self.result = result
+
+
 def distributed_module():
     """``distributed``, or a one-line error saying how to install it."""
     try:
@@ -64,24 +76,24 @@ def distributed_module():
 
 @contextmanager
 def _workers_ignore_ctrl_c():
-    """Processes started inside inherit SIGINT ignored. Ctrl-C in a terminal reaches the whole process
-    group: the sweep handles it (cancels, keeps what finished, closes the cluster); the local workers
-    should not each die with a traceback of their own. A SIGTERM here is only recorded, and stops the sweep
-    at the section's end, once the cluster can be closed: one that cut the cluster's start short left it half
-    started, and Dask's own closing at exit failed with a traceback (``AssertionError: Status.init``).
-
-    A Ctrl-C here is lost (the sweep goes on): blocked instead of ignored, it reached the workers anyway,
-    which Dask starts from a thread of its own, and each printed a traceback; ignored, nothing can tell it
-    came."""
+    """Worker processes started inside never get SIGINT: Ctrl-C in a terminal reaches the whole process group,
+    and the sweep handles it (cancels, keeps what finished, closes the cluster), not each worker with a traceback.
+    A signal here is only recorded, and stops the sweep at the end, once the cluster can be closed (one that cut
+    its start short left it half started: ``AssertionError: Status.init`` at exit). SIGINT is blocked, not ignored
+    (ignored, a Ctrl-C here was lost: the sweep ran to its end, exit 0): the IO-loop thread started here inherits
+    the mask, and so do the nannies' threads it starts and the workers they spawn, restarted ones too. CPython's
+    resource tracker unblocks SIGINT in the thread that starts it: it is started first. A Ctrl-C held back is
+    delivered on unblocking, inside the shield."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
-    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
-    try:
-        with interrupt.deferred():
+    with interrupt.deferred():
+        resource_tracker.ensure_running()
+        previous = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+        try:
             yield
-    finally:
-        signal.signal(signal.SIGINT, previous)
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, previous)
 
 
 def _connect(distributed, scheduler):
@@ -111,6 +123,21 @@ def _connect(distributed, scheduler):
     if "error" in box:
         raise box["error"]
     return box["client"]
+
+
+@contextmanager
+def _dask_logs_off():
+    """Dask's stderr handlers pass nothing: its client logs a lost scheduler (tracebacks, ``Failed to reconnect
+    to scheduler``) then and again while it closes; the sweep says it in one line (:class:`SchedulerLost`)."""
+    levels = {h: h.level for name in ("distributed", "tornado") for h in logging.getLogger(name).handlers
+              if isinstance(h, logging.StreamHandler)}
+    try:
+        for h in levels:
+            h.setLevel(logging.CRITICAL + 1)
+        yield
+    finally:
+        for h, level in levels.items():
+            h.setLevel(level)
 
 
 @contextmanager
@@ -154,13 +181,11 @@ def dask_client(scheduler, workers, say):
 
 def failed_case(case, exc: BaseException) -> CaseResult:
     """The result of a task that did not return (a method that raises returns a ``failed: ...`` case of
-    its own). Dask gave up on it (``KilledWorker``) or lost it with its scheduler (a ``CancelledError``,
-    ``FutureCancelledError``): as ``run``'s worker that died, status
+    its own). Dask gave up on it (``KilledWorker``) or cancelled it (``CancelledError``; a lost scheduler stops
+    the sweep instead, :class:`SchedulerLost`): as ``run``'s worker that died, status
     :data:`~prpr_nlp.evaluation.case_result.WORKER_DIED`, and ``--resume`` runs it again. Anything else
     (the task itself raised: a worker without the package, a result that does not pickle) is
     ``failed: <error>``, repeatable, kept. No numbers, no CSV; the message names what was raised."""
-    from concurrent.futures import CancelledError
-
     from distributed import KilledWorker
 
     r = CaseResult.interrupted(case)
@@ -235,7 +260,7 @@ def _point_line(k: int, n: int, point, run: RunResult, t0: float) -> str:
             f"({time.perf_counter() - t0:.1f} s)")
 
 
-def _run_points(client, share, todo, out: Path, result: SweepResult, say) -> None:
+def _run_points(client, share, todo, out: Path, result: SweepResult, say, scheduler) -> None:
     from distributed import as_completed
 
     token = uuid.uuid4().hex[:8]
@@ -254,6 +279,10 @@ def _run_points(client, share, todo, out: Path, result: SweepResult, say) -> Non
                 res = fut.result()
             except Exception as exc:  # the task raised, or Dask gave up on it (KilledWorker ...)
                 interrupt.check()
+                # the client lost its scheduler, and every queued task (going on: all lost cases, exit 0)
+                if client.status != "running" or getattr(exc, "reason", None) == "scheduler-connection-lost":
+                    write_tables(out, result.spec, result.points)
+                    raise SchedulerLost(scheduler, result) from None
                 res = failed_case(c, exc)
             if res.kind is Status.FAILED:  # a method that raised comes back as a failed case, too
                 say(f"warning: point {p.id}, case {c.id}: {res.status} ({res.message})")
@@ -265,7 +294,7 @@ def _run_points(client, share, todo, out: Path, result: SweepResult, say) -> Non
                 write_tables(out, result.spec, result.points)
                 say(_point_line(len(result.points), total, p, run, t0))
     finally:
-        if futures:
+        if futures and client.status == "running":  # a client that lost its scheduler has nothing to cancel
             client.cancel(list(futures))
 
 
@@ -301,6 +330,8 @@ def sweep(source, out, scheduler=None, workers=None, resume=False, progress=None
         Dask's distributed scheduler is not installed.
     ResultsError
         The sweep's tables cannot be written or read back (``sweep.md``, ``sweep.csv``).
+    SchedulerLost
+        The remote scheduler went away mid-sweep; ``.result`` holds the finished points (also in ``out``).
     SweepInterrupted
         Ctrl-C or SIGTERM; ``.result`` holds the finished points (also in ``out``).
     """
@@ -361,11 +392,12 @@ def _sweep_locked(spec, out, scheduler, workers, resume, say) -> SweepResult:
     with interrupt.handling_signals():
         try:
             if todo:
-                with dask_client(scheduler, workers, say) as (client, share):
+                quiet = _dask_logs_off() if scheduler is not None else nullcontext()
+                with quiet, dask_client(scheduler, workers, say) as (client, share):
                     out.mkdir(parents=True, exist_ok=True)  # only now: a scheduler out of reach writes nothing
                     write_manifest(out, spec)
                     started = True
-                    _run_points(client, share, todo, out, result, say)
+                    _run_points(client, share, todo, out, result, say, scheduler)
         except BaseException:  # the interruption may surface as another type: see prpr_nlp.interrupt
             if not interrupt.requested():
                 raise
