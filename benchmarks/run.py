@@ -188,11 +188,11 @@ def _global_settings() -> dict:
 
 
 CASE_SCALING_HEADER = ["poses", "status", "max_N", "between_steps_N", "energy_J", "lower_bound_N", "init_s",
-                       "build_s", "stage1_s", "stage2_s", "bound_s", "checks_s", "stage1_iterations",
+                       "build_s", "stage1_s", "stage2_s", "bound_s", "bound_wait_s", "checks_s", "stage1_iterations",
                        "stage2_iterations", "stage2_s_per_iteration", "wall_median_s", "wall_min_s", "wall_max_s",
                        "peak_rss_MiB"]
 #: the phases of a case, from its stats, in the order of CASE_SCALING_HEADER
-CASE_PHASES = ("init_s", "build_s", "stage1_s", "stage2_s", "bound_s", "checks_s")
+CASE_PHASES = ("init_s", "build_s", "stage1_s", "stage2_s", "bound_s", "bound_wait_s", "checks_s")
 
 
 def _stage2_s(st) -> float:
@@ -212,7 +212,7 @@ def _phases(st) -> list[float]:
     return [st.get("initialiser_s", 0.0), st.get("build_s", 0.0), st.get("stage1_solve_s", 0.0),
             _stage2_s(st),
             bound.get("s", 0.0) + (bound.get("certified") or {}).get("s", 0.0),
-            st.get("checks_s", 0.0)]
+            (bound.get("process") or {}).get("wait_s", 0.0), st.get("checks_s", 0.0)]
 
 
 def _closed(st) -> str:
@@ -245,27 +245,31 @@ def bench_global(repeats: int) -> None:
             phases.append(_phases(st))
         st = res.stats
         med, lo, hi = _median_min_max(walls)
-        ph = [statistics.median(p[q] for p in phases) for q in range(6)]
+        ph = [statistics.median(p[q] for p in phases) for q in range(len(CASE_PHASES))]
+        where = (st.get("lower_bound") or {}).get("process", {}).get("ran", "")
         rows.append([fixed_tag(fixed), res.status, res.max_force_N, res.max_force_between_steps_N, res.energy_J,
                      res.singularity_crossings, st.get("lower_bound_N"), st.get("gap"), _closed(st),
-                     st.get("relaxation_point_N"), st.get("segment_points", 0), *ph,
+                     st.get("relaxation_point_N"), st.get("segment_points", 0), where, *ph,
                      sum(x["iterations"] for x in st.get("starts", [])), _stage2_iterations(st),
                      med, lo, hi, statistics.median(cpus)])
     note = (f"{repeats} run(s) per combination, one at a time in one process (--jobs 1 conditions); medians. "
             "Phases: `init_s` the DP and the PPMP starts, `build_s` symbolic construction and nlpsol creation "
             "(refinement rebuilds included), `stage1_s` every stage-1 IPOPT solve (refinement included), "
             "`stage2_s` the stage-2 solve (its refinement passes included), `bound_s` the uncoupled lower bound "
-            "(the grid search and the certificate), `checks_s` the checks through the model. "
+            "(the grid search and the certificate), in the process `bound_in` names (`child`: beside the refinement "
+            "and stage 2, `bound_wait_s` the time the case then waited for it at its end; `case`: in the case, at "
+            "its end), `checks_s` the checks through the model. "
             "`lower_bound_N`: the certificate's proved "
             "bound, `closed` whether it closed within its budget (else proved but lower), `point_N` the grid "
             "search's value of a point of the relaxation (`relaxation_point_N`, not a bound). "
-            "`points`: interior segment points in the final NLP. `cpu_s`: this process's CPU time "
-            "(the machine is shared: wall time depends on the load).")
+            "`points`: interior segment points in the final NLP. `cpu_s`: this process's CPU time, a child's not "
+            "counted (the machine is shared: wall time depends on the load).")
     if over:
         note += f" Solver overrides: {over}."
     write_table("global", "Method global: the whole-trajectory NLP per combination",
                 ["fixed", "status", "max_N", "between_steps_N", "energy_J", "crossings", "lower_bound_N", "gap",
-                 "closed", "point_N", "points", "init_s", "build_s", "stage1_s", "stage2_s", "bound_s", "checks_s",
+                 "closed", "point_N", "points", "bound_in", "init_s", "build_s", "stage1_s", "stage2_s", "bound_s",
+                 "bound_wait_s", "checks_s",
                  "stage1_iterations",
                  "stage2_iterations", "wall_median_s", "wall_min_s", "wall_max_s", "cpu_s"], rows, note)
 

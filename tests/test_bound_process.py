@@ -5,8 +5,10 @@ from pathlib import Path
 import signal
 import subprocess
 import sys
+import threading
 import time
 
+import numpy as np
 import pytest
 
 from conftest import ROOT, spiral_dict, write_yaml
@@ -24,9 +26,11 @@ def _without_times(x):
 
 
 def _solve(monkeypatch, enabled: bool):
+    """101 poses, 21 held, the refinement and stage 2 on: the child runs while they run."""
     monkeypatch.setattr(bound_process, "ENABLED", enabled)
-    d = spiral_dict(101, certify=True)
-    d["solver"].update(second_stage="none", threads=2)  # two threads: a child even on a one-core machine
+    monkeypatch.setattr(bound_process, "_cores", lambda: 2)  # a child even on a one-core machine
+    d = spiral_dict(101, certify=True, refine=True)
+    d["solver"].update(threads=2)
     return api.solve(S.from_dict(d), "global", ["21"])
 
 
@@ -52,14 +56,59 @@ def test_the_bound_beside_the_case_gives_the_figures_it_gives_in_the_case(monkey
 
 def test_a_child_that_fails_leaves_the_bound_to_the_case(monkeypatch, in_the_case):
     fails = "import sys; sys.stderr.write('no bound here\\n'); sys.exit(3)"
-    monkeypatch.setattr(bound_process, "CHILD_ARGS", ("-c", fails))
+    monkeypatch.setattr(bound_process, "CHILD_CODE", fails)
     res = _solve(monkeypatch, True)
-    assert res.stats["lower_bound"]["process"] == {"ran": "case", "wait_s": 0.0, "child_error": "no bound here"}
+    process = res.stats["lower_bound"]["process"]
+    assert process["ran"] == "case" and process["child_error"] == "no bound here (status 3)"
     assert res.stats["lower_bound_N"] == in_the_case.stats["lower_bound_N"]
 
 
+@pytest.mark.parametrize("answer", [b"", b"not a pickle", b"\x80\x04N."], ids=["none", "garbage", "not-three"])
+def test_a_child_whose_answer_is_not_one_leaves_the_bound_to_the_case(monkeypatch, in_the_case, answer):
+    code = ("import os, sys; sys.stdin.buffer.read(); "
+            f"os.write(int(sys.argv[1]), {answer!r}); os.close(int(sys.argv[1]))")
+    monkeypatch.setattr(bound_process, "CHILD_CODE", code)
+    res = _solve(monkeypatch, True)
+    process = res.stats["lower_bound"]["process"]
+    assert process["ran"] == "case" and "status 0" in process["child_error"], process
+    assert res.stats["lower_bound_N"] == in_the_case.stats["lower_bound_N"]
+
+
+def test_the_child_ends_with_the_case_however_the_case_ends(monkeypatch):
+    """A case that raises (an interrupt, a defect) while its child runs: the child is stopped on the spot."""
+    monkeypatch.setattr(bound_process, "CHILD_CODE", "import time; time.sleep(60)")
+    monkeypatch.setattr(bound_process, "wanted", lambda *a: True)
+    d = spiral_dict(41)
+    sc = S.from_dict(d)
+    tr = sc.build_trajectory()
+    from prpr_nlp.model import Model
+    model = Model(sc.manipulator.geometry)
+    rho1 = np.full((tr.n_poses, 3), 0.15)
+    with pytest.raises(KeyboardInterrupt):
+        with bound_process.Beside() as bound:
+            bound.start(sc, sc.cases[0], model, tr, sc.build_wrench(tr), (rho1, 1.0), [(rho1, 1.0)])
+            proc = bound.proc._proc
+            assert proc.poll() is None
+            raise KeyboardInterrupt
+    assert proc.returncode is not None  # reaped, not left to the lifeline
+
+
+def test_no_child_off_the_main_thread_below_min_poses_or_on_one_core(monkeypatch):
+    monkeypatch.setattr(bound_process, "ENABLED", True)
+    monkeypatch.setattr(bound_process, "_cores", lambda: 2)
+    assert bound_process.wanted(2, 801) and not bound_process.wanted(1, 801)
+    assert not bound_process.wanted(2, bound_process.MIN_POSES - 1)
+    seen = []
+    t = threading.Thread(target=lambda: seen.append(bound_process.wanted(2, 801)))
+    t.start()
+    t.join()
+    assert seen == [False]  # a Dask worker's task
+    monkeypatch.setattr(bound_process, "_cores", lambda: 1)  # taskset -c 0: cpu_count still says 2
+    assert not bound_process.wanted(2, 801)
+
+
 def test_stop_ends_the_child(monkeypatch):
-    monkeypatch.setattr(bound_process, "CHILD_ARGS", ("-c", "import time; time.sleep(60)"))
+    monkeypatch.setattr(bound_process, "CHILD_CODE", "import time; time.sleep(60)")
     proc = bound_process.BoundProcess({"x": 1})
     pid = proc._proc.pid
     t0 = time.perf_counter()

@@ -882,7 +882,7 @@ def test_final_solve_s_is_the_time_of_the_refinement_pass_kept():
     d = spiral_dict(101, refine=True)
     d["solver"].update(lower_bound=False, second_stage="none")
     r = _global_cases(d, [()])[0]
-    kept = [p for p in r.stats["segment_refine"] if p.get("kept_as") == r.stats["stage1_from"]]
+    kept = [p for p in r.stats["segment_refine"] if p.get("solution") == r.stats["stage1_from"]]
     assert r.ok and r.stats["stage1_from"].startswith("refined[") and len(kept) == 1
     assert r.stats["final_solve_s"] == kept[0]["solve_s"] > 0
 

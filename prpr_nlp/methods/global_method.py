@@ -51,7 +51,7 @@ def _unsuccessful(ipopt_status: str) -> str:
 
 def _final_solve_s(stats, label: str) -> float:
     """The IPOPT time of the solve whose solution stage 1 kept (``label``, ``stage1_from``): a stage-1 start's
-    (``ipopt[...]``), a segments' start's (``segments[...]``) or a refinement pass's (its ``kept_as``, at any
+    (``ipopt[...]``), a segments' start's (``segments[...]``) or a refinement pass's (its ``solution``, at any
     depth of the stats); 0.0 when the result is a start itself."""
     for x in stats.get("starts", []):
         if f"ipopt[{x['start']}]" == label:
@@ -63,7 +63,7 @@ def _final_solve_s(stats, label: str) -> float:
     while todo:
         x = todo.pop()
         if isinstance(x, dict):
-            if x.get("kept_as") == label:
+            if x.get("solution") == label:
                 return x["solve_s"]
             todo.extend(x.values())
         elif isinstance(x, list):
@@ -256,6 +256,7 @@ def _run_global(scenario, case, model, tr, F, bound: Beside) -> Solution:
         if point is not None and np.all(sg * steps["det_J2"] >= margin - 1e-6):
             # the result keeps its sign at every pose: a point of the relaxation too, and its force a value
             # of it (the bound's inputs are stage 1's, on the poses; the result may come after them)
+            stats["lower_bound"]["point_is_result"] = result < point
             point = min(point, result)
         stats["relaxation_point_N"] = point
         stats["lower_bound_N"] = proved

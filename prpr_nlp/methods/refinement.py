@@ -153,7 +153,7 @@ def refine(scenario, case, model, tr, F, nlp, force, label, rho1, sg, stats, low
         if res is None or not st["success"]:
             break  # keep the last verified solution (its NLP has fewer points)
         nlp, force, label, rho1, sg = nlp2, res[0], f"refined[{label}]", r, res[1]
-        entry["kept_as"] = label  # the label its solution goes by (the stats' final_solve_s finds it so)
+        entry["solution"] = label  # the label its solution goes by, if kept (the stats' final_solve_s finds it so)
         pending = (np.zeros(0, int), np.zeros(0))
     stats["segment_refine"] = passes
     if lowest_path and best is not None:
@@ -266,7 +266,7 @@ def segment_start(scenario, case, model, tr, F, base, poses_N, kept, stats):
         start = ((nlp, res[0], f"segments[{label}]", r, res[1]) if res is not None and st["success"]
                  else (base, chk[0], label, r0, chk[1]))
         if start[0] is nlp:
-            entry["kept_as"] = start[2]
+            entry["solution"] = start[2]
         sub = {"stage1_solve_s": 0.0}
         got = refine(scenario, case, model, tr, F, *start, sub, lowest_path=True)
         stats["stage1_solve_s"] += sub["stage1_solve_s"]
