@@ -25,22 +25,35 @@ def _without_times(x):
     return x
 
 
-def _solve(monkeypatch, enabled: bool):
-    """101 poses, 21 held, the refinement and stage 2 on: the child runs while they run."""
+def _solve(monkeypatch, enabled: bool, full: bool = True):
+    """21 held: 101 poses with the refinement, stage 2 and the certificate on (the child runs while they run),
+    or 41 poses without them (the child's failures: MIN_POSES lowered)."""
     monkeypatch.setattr(bound_process, "ENABLED", enabled)
     monkeypatch.setattr(bound_process, "_cores", lambda: 2)  # a child even on a one-core machine
-    d = spiral_dict(101, certify=True, refine=True)
+    monkeypatch.setattr(bound_process, "MIN_POSES", 41)
+    d = spiral_dict(101 if full else 41, certify=full, refine=full)
     d["solver"].update(threads=2)
+    if not full:
+        d["solver"]["second_stage"] = "none"
     return api.solve(S.from_dict(d), "global", ["21"])
+
+
+def _in_the_case(full: bool):
+    mp = pytest.MonkeyPatch()
+    try:
+        return _solve(mp, False, full)
+    finally:
+        mp.undo()
 
 
 @pytest.fixture(scope="module")
 def in_the_case():
-    mp = pytest.MonkeyPatch()
-    try:
-        return _solve(mp, False)
-    finally:
-        mp.undo()
+    return _in_the_case(True)
+
+
+@pytest.fixture(scope="module")
+def short_in_the_case():
+    return _in_the_case(False)
 
 
 def test_the_bound_beside_the_case_gives_the_figures_it_gives_in_the_case(monkeypatch, in_the_case):
@@ -54,24 +67,24 @@ def test_the_bound_beside_the_case_gives_the_figures_it_gives_in_the_case(monkey
     assert child.max_force_N == in_the_case.max_force_N
 
 
-def test_a_child_that_fails_leaves_the_bound_to_the_case(monkeypatch, in_the_case):
+def test_a_child_that_fails_leaves_the_bound_to_the_case(monkeypatch, short_in_the_case):
     fails = "import sys; sys.stderr.write('no bound here\\n'); sys.exit(3)"
     monkeypatch.setattr(bound_process, "CHILD_CODE", fails)
-    res = _solve(monkeypatch, True)
+    res = _solve(monkeypatch, True, full=False)
     process = res.stats["lower_bound"]["process"]
     assert process["ran"] == "case" and process["child_error"] == "no bound here (status 3)"
-    assert res.stats["lower_bound_N"] == in_the_case.stats["lower_bound_N"]
+    assert res.stats["relaxation_point_N"] == short_in_the_case.stats["relaxation_point_N"] is not None
 
 
 @pytest.mark.parametrize("answer", [b"", b"not a pickle", b"\x80\x04N."], ids=["none", "garbage", "not-three"])
-def test_a_child_whose_answer_is_not_one_leaves_the_bound_to_the_case(monkeypatch, in_the_case, answer):
+def test_a_child_whose_answer_is_not_one_leaves_the_bound_to_the_case(monkeypatch, short_in_the_case, answer):
     code = ("import os, sys; sys.stdin.buffer.read(); "
             f"os.write(int(sys.argv[1]), {answer!r}); os.close(int(sys.argv[1]))")
     monkeypatch.setattr(bound_process, "CHILD_CODE", code)
-    res = _solve(monkeypatch, True)
+    res = _solve(monkeypatch, True, full=False)
     process = res.stats["lower_bound"]["process"]
     assert process["ran"] == "case" and "status 0" in process["child_error"], process
-    assert res.stats["lower_bound_N"] == in_the_case.stats["lower_bound_N"]
+    assert res.stats["relaxation_point_N"] == short_in_the_case.stats["relaxation_point_N"] is not None
 
 
 def test_the_child_ends_with_the_case_however_the_case_ends(monkeypatch):

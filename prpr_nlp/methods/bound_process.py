@@ -114,7 +114,10 @@ class BoundProcess:
             fd, self._read = self._read, None
             with os.fdopen(fd, "rb") as fh:
                 data = fh.read()
-            code = self._proc.poll()
+            try:  # end of file: the child wrote and closed its answer, and is ending (or was stopped)
+                code = self._proc.wait(timeout=5)
+            except subprocess.TimeoutExpired:  # stuck in its interpreter's shutdown: the answer is in hand
+                code = None
             self._err.seek(0)
             err = self._err.read().decode("utf-8", "replace").strip().splitlines()
         finally:
