@@ -94,6 +94,11 @@ def peaks(model, tr, F, rho1, samples: int):
         CHECK_TIME[0] += time.perf_counter() - t0
 
 
+def path_force(model, tr, F, rho1, samples: int) -> float:
+    """The largest force along the whole path (the poses and the segments between them), timed as :func:`peaks`."""
+    return float(peaks(model, tr, F, rho1, samples)[0].max())
+
+
 def points(nlp):
     """The NLP's segment points ``(k, u)``: where its ``t`` bounds the force between poses."""
     return nlp.segment_k, nlp.segment_u

@@ -32,7 +32,7 @@ from ..evaluation.metrics import energy, max_force, pose_table
 from .bound_process import Beside
 from .candidate_check import CHECK_TIME as _CHECK_TIME
 from .candidate_check import check as _check
-from .candidate_check import peaks
+from .candidate_check import path_force
 from .candidate_check import points as _points
 from .global_starts import best_candidate, global_starts, to_refine
 from .refinement import BUILT, build, lowest_path, record, refine, segment_start, with_peaks
@@ -228,7 +228,7 @@ def _run_global(scenario, case, model, tr, F, bound: Beside) -> Solution:
         # stage 1's force along the whole path, the reference of stage 2's below: without segment
         # points stage 2 bounds the poses only, and its energy optimum may sit next to a singularity
         # between them (seen: 401 poses, nothing held, 4,500 N between poses for 237.9 N at them)
-        peak1 = stats["stage1_between_N"] = float(peaks(model, tr, F, rho1, s.between_step_samples)[0].max())
+        peak1 = stats["stage1_between_N"] = path_force(model, tr, F, rho1, s.between_step_samples)
     stats.update(stage1_N=force, stage1_from=label, det_sign=int(sg),
                  stage1_energy_J=energy(pose_table(model, tr, F, rho1)))
     n_seg = len((stats.get("segments") or {}).get("starts", []))

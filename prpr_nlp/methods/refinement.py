@@ -14,7 +14,7 @@ import time
 
 import numpy as np
 
-from .candidate_check import CHECK_TIME, check, crossing_segments, peaks, points
+from .candidate_check import CHECK_TIME, check, crossing_segments, path_force, peaks, points
 from .dp_initialiser import grid
 from .global_starts import grid_label, segment_starts
 from .settings import GlobalSettings
@@ -159,11 +159,6 @@ def refine(scenario, case, model, tr, F, nlp, force, label, rho1, sg, stats, low
     if lowest_path and best is not None:
         _, stats["segment_refine_kept"], nlp, force, label, rho1, sg = best
     return nlp, force, label, rho1, sg
-
-
-def path_force(model, tr, F, rho1, samples: int) -> float:
-    """The largest force along the whole path (the poses and the segments between them)."""
-    return float(peaks(model, tr, F, rho1, samples)[0].max())
 
 
 def lowest_path(scenario, case, model, tr, F, base, kept, candidates, stats):

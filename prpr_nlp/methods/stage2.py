@@ -14,7 +14,7 @@ import time
 import numpy as np
 
 from ..evaluation.metrics import actuator_arrays, energy, pose_table, segment_peaks
-from .candidate_check import CHECK_TIME, check, check_untimed, peaks, points
+from .candidate_check import CHECK_TIME, check, check_untimed, path_force, points
 from .settings import GlobalSettings
 from .whole_trajectory import STAGE2_IPOPT, verdict
 
@@ -70,7 +70,7 @@ def _within_cap(model, tr, F, rho_1, rho_2, scenario, margin: float, cap: float,
         res = check(model, tr, F, r, scenario, margin, segment_points)
         if res and res[0] <= cap:
             if along is not None:
-                peak = float(peaks(model, tr, F, r, GlobalSettings.of(scenario).between_step_samples)[0].max())
+                peak = path_force(model, tr, F, r, GlobalSettings.of(scenario).between_step_samples)
                 if peak > along:
                     continue
             return r, res, lam
