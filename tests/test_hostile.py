@@ -70,10 +70,30 @@ def _evaluate_run(tmp_path, name="out", poses=41, **kw):
 
 # --- 1, 11, 23: interrupts wherever they land -----------------------------------------
 
-def _signal_after(args, delay, sig=signal.SIGINT, cwd=ROOT):
+def _catches(pid: int, sig) -> bool | None:
+    """Whether process ``pid`` has a handler of its own for ``sig`` (Linux's /proc; None elsewhere)."""
+    try:
+        status = Path(f"/proc/{pid}/status").read_text()
+    except OSError:
+        return None
+    caught = next((line.split()[1] for line in status.splitlines() if line.startswith("SigCgt:")), None)
+    return None if caught is None else bool(int(caught, 16) >> (int(sig) - 1) & 1)
+
+
+def _signal_after(args, delay, sig=signal.SIGINT, cwd=ROOT, after_handlers=False):
+    """``python -m prpr_nlp ARGS``, sent ``sig`` ``delay`` seconds after it starts or, with ``after_handlers``,
+    after ``__main__`` put its handlers in place (its SIGTERM handler: Python's own start sets none), which
+    must be before CasADi is loaded (Linux: its libraries not yet mapped)."""
     env = dict(os.environ, MPLBACKEND="Agg")
     proc = subprocess.Popen([sys.executable, "-m", "prpr_nlp", *map(str, args)], stderr=subprocess.PIPE,
                             text=True, cwd=cwd, env=env)
+    deadline = time.monotonic() + 60
+    while after_handlers and _catches(proc.pid, signal.SIGTERM) is False and proc.poll() is None:
+        assert time.monotonic() < deadline, "the command never set its handlers"
+        time.sleep(0.001)
+    if after_handlers and _catches(proc.pid, signal.SIGTERM):
+        maps = Path(f"/proc/{proc.pid}/maps").read_text()
+        assert "libcasadi" not in maps, "CasADi was loaded before the command's signal handlers were in place"
     time.sleep(delay)
     proc.send_signal(sig)
     _, err = proc.communicate(timeout=180)
@@ -835,11 +855,13 @@ def test_a_signal_while_the_command_starts_is_130_without_a_traceback(tmp_path, 
     """While the package, numpy and CasADi load: ``import prpr_nlp`` imported CasADi before the command's
     handlers were in place, and a signal then was a KeyboardInterrupt traceback (SIGINT) or death by the
     signal (SIGTERM, 143). The package now loads its names on first use, CasADi is imported under the
-    command's handlers, and __main__.py sets its own first. (Within Python's own start, the first 50 ms or so
-    here, before any of the package runs, the signal's default action stands.) The run takes seconds: the
-    signal always comes before its end."""
+    command's handlers, and __main__.py sets its own first. The delay counts from then: within Python's own
+    start, before any of the package runs, the signal's default action stands, and that start took more
+    than 0.1 s on a loaded machine (the test failed 1 time in 13 when it counted from the process's start).
+    The run takes seconds: the signal always comes before its end."""
     d = spiral_dict(101, cases=[{"method": "global", "fixed": ["11", "21", "31"]}])
-    code, err = _signal_after(["run", write_yaml(tmp_path / "s.yaml", d), "--out", tmp_path / "out"], delay, sig)
+    code, err = _signal_after(["run", write_yaml(tmp_path / "s.yaml", d), "--out", tmp_path / "out"], delay, sig,
+                              after_handlers=True)
     assert code == 130 and "Traceback" not in err, (code, err)
     assert err.strip().splitlines()[-1].startswith("interrupted"), err
 

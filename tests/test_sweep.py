@@ -219,7 +219,9 @@ def dask_processes():
                 time.sleep(0.2)
         yield address, procs
     finally:
-        stop(procs)
+        # the workers first, while their scheduler still answers: without it each took 10 s to give in
+        stop(procs[1:])
+        stop(procs[:1])
 
 
 def _sweep_past_its_first_point(tmp_path, address):
