@@ -374,6 +374,18 @@ def test_stage2_refines_where_it_raises_the_path(monkeypatch):
     assert passes[0]["points"] > st["segment_points"] and "refined 1 times" in r.message
     assert r.energy_J < s2["start_energy_J"]
     assert r.max_force_between_steps_N <= st["stage1_between_N"] * (1 + slack) * (1 + tol) * (1 + 1e-9)
+    # the passes share stage 2's budget with its first solve: given half the pass's iterations, the pass
+    # ends there and says so, and the result is the start's
+    n1, n2 = s2["iterations"], passes[0]["iterations"]
+    assert n1 + sum(p["iterations"] for p in passes) <= d["solver"]["stage2_max_iter"] and n2 >= 2
+    d["solver"]["stage2_max_iter"] = n1 + n2 // 2
+    cut = api.solve(S.from_dict(d), "global", ["21", "31"])
+    c2 = cut.stats["stage2"]
+    assert c2["iterations"] == n1 and [p["iterations"] for p in c2["refine"]] == [n2 // 2], c2
+    assert c2["refine"][0]["ipopt"] == "Maximum_Iterations_Exceeded" and not c2["kept"]
+    assert cut.status == ("budget reached (stage 2, refinement, Maximum_Iterations_Exceeded): "
+                          "best feasible solution kept"), cut.status
+    assert cut.energy_J == pytest.approx(c2["start_energy_J"], rel=1e-12)
 
 
 def test_a_refinement_pass_that_crosses_a_singularity_pins_that_segment_too(monkeypatch):

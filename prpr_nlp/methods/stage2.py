@@ -136,10 +136,14 @@ def _refined(scenario, model, tr, F, nlp, rebuild, start, solved, cap, along, st
     seed, nothing held, stage 1 refined five times: 259.0 J kept, its start's; refined twice here,
     103.2 J). Returns ``(nlp, checked solution, its check, lam, the last pass's IPOPT stats)``,
     ``(nlp, None, None, None, stats)`` when a pass IPOPT did not solve ends it (its start then
-    stands); ``stats2["refine"]`` lists the passes."""
+    stands); ``stats2["refine"]`` lists the passes.
+
+    The passes share stage 2's budget, ``stage2_max_iter`` iterations with the first solve's (``used``):
+    a stage 2 of many passes costs at most one budget, not one a pass (up to ``segment_refine + 1``), and a
+    pass left with none ends at once, ``Maximum_Iterations_Exceeded``, as a budget reached."""
     s = GlobalSettings.of(scenario)
     label, rho_s, sg_s = start
-    r_raw, (r2, res2, lam) = solved
+    r_raw, (r2, res2, lam), used = solved
     passes = stats2["refine"] = []
     st = None
     while res2 is None and len(passes) < s.segment_refine:
@@ -154,7 +158,8 @@ def _refined(scenario, model, tr, F, nlp, rebuild, start, solved, cap, along, st
             break
         nlp = rebuild(nlp, bad, u)
         r_raw, _, st = nlp.solve(r_raw, sg_s, stage=1, t_cap=cap * (1 - CAP_MARGIN), warm=True,
-                                 max_iter=s.stage2_max_iter, options=STAGE2_IPOPT)
+                                 max_iter=max(0, s.stage2_max_iter - used), options=STAGE2_IPOPT)
+        used += st["iterations"]
         r2, res2, lam = _within_cap(model, tr, F, rho_s, r_raw, scenario, s.guard_margin, cap, points(nlp), along)
         passes.append({"segments_above": int(bad.size), "points": nlp.n_segment_points, "build_s": nlp.build_s,
                        "ipopt": verdict(st), "iterations": st["iterations"], "solve_s": st["solve_s"],
@@ -209,7 +214,7 @@ def solve_stage2(scenario, model, tr, F, nlp, candidates, best, force, best_star
     # 10 % above its poses, two passes of 411 iterations, neither solved)
     if rebuild is not None and s.segment_refine and res2 is None and st2["success"] and peak1 <= cap:
         nlp, r2, res2, lam, st_r = _refined(scenario, model, tr, F, nlp, rebuild, (label2, rho_s, sg_s),
-                                            (r_raw, (r2, res2, lam)), cap, along, passes)
+                                            (r_raw, (r2, res2, lam), st2["iterations"]), cap, along, passes)
         last = st_r or st2
     t0 = time.perf_counter()
     e2 = None if res2 is None else energy(pose_table(model, tr, F, r2))
