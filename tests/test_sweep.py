@@ -138,6 +138,9 @@ BAD = [
     ("method", {"methods": ["fast"]}, "error: methods[0]: unknown method"),
     ("duplicate point", {"vary": {"manipulator.platform_side_m": [0.05, 0.05]}},
      "error: points[1]: has the same values as points[0]"),
+    ("ids collide", {"vary": {"name": ["a/b", "a_b"]}},
+     "error: points[1]: has the id 'name=a_b' of points[0] (name=a_b, there name=a/b): an id keeps letters, digits "
+     "and _ . + = - of the values alone, so they must differ there"),
 ]
 
 

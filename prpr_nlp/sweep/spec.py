@@ -44,6 +44,7 @@ VARIABLE = tuple(k for k in TOP_KEYS if k != "cases")
 #: A product larger than this is refused: a typo, most likely, rather than a plan.
 MAX_POINTS = 10_000
 _ID_CHARS = re.compile(r"[^A-Za-z0-9_.+=-]")
+_ID_KEPT = "_ . + = -"  # the other characters an id keeps (_ID_CHARS)
 
 
 @dataclass(frozen=True)
@@ -267,9 +268,13 @@ def load_sweep(source) -> SweepSpec:
             sc = replace(sc, cases=kept)
         pid = point_id(values)
         if pid in seen:
-            raise ScenarioError(where, f"has the same values as points[{seen[pid]}] ({label})", None,
-                                show_value=False)
-        seen[pid] = i
+            j, other = seen[pid]
+            there = ", ".join(f"{k}={_short(v)}" for k, v in other.items())
+            problem = (f"has the same values as points[{j}] ({label})" if other == values else
+                       f"has the id {pid!r} of points[{j}] ({label}, there {there}): an id keeps letters, "
+                       f"digits and {_ID_KEPT} of the values alone, so they must differ there")
+            raise ScenarioError(where, problem, None, show_value=False)
+        seen[pid] = (i, values)
         points.append(Point(i, pid, values, sc))
     digest = _digest({"mode": mode, "points": [[p.id, p.scenario.to_dict()] for p in points]})
     return SweepSpec(name=name, keys=tuple(vary), mode=mode, points=tuple(points), hash=digest)
