@@ -793,18 +793,37 @@ def test_a_turned_figure_eight_gives_the_same_numbers(tmp_path, turn_deg, legs):
 
 
 @pytest.mark.slow  # 801 poses (25 s): CI's 15 minutes
-def test_a_stage1_solve_that_ends_above_its_start_is_retried_with_the_adaptive_update():
-    """configs/spiral_opposite.yaml, 31 held, in the canonical frame: the monotone solve from the DP
-    path (275.98 N) ends at 288.10 N; the adaptive update from the same start reaches 268.67 N, and
-    it is kept. Without the retry the case kept the DP path's 275.98 N."""
+def test_a_stage1_solve_that_ends_above_its_start_is_retried_with_the_adaptive_update(monkeypatch):
+    """A monotone stage-1 solve that ends above its start's own force (or off its checks) is solved again
+    from the same start with the adaptive update, and the better kept. Seen on configs/spiral_opposite.yaml
+    with 31 held, in the canonical frame: the monotone solve from the DP path (275.98 N) ended at 288.10 N
+    and the adaptive one reached 268.67 N; without the retry the case kept the DP path's 275.98 N. That
+    walk moved since (the monotone solve reaches 268.67 N in a fresh process, and did not in the suite's,
+    which passed for a reason of its own): here the first monotone solve's 3rd iterate is returned, moved
+    off the velocity limit at one pose."""
     import prpr_nlp
+    from prpr_nlp.methods import whole_trajectory as wt
 
+    real, cut = wt.WholeTrajectoryNLP.solve, []
+
+    def cut_first(self, rho1_start, sign, stage=0, t_cap=None, **kw):
+        if cut or stage != 0 or not kw.get("monotone", True):
+            return real(self, rho1_start, sign, stage=stage, t_cap=t_cap, **kw)
+        rho1, t, st = real(self, rho1_start, sign, stage=stage, t_cap=t_cap, **{**kw, "max_iter": 3})
+        rho1 = rho1.copy()
+        j = self.free[0]  # a jump across the stroke in one step: far above the base's velocity limit
+        rho1[400, j] = self.stroke[0] if rho1[400, j] > sum(self.stroke) / 2 else self.stroke[1]
+        cut.append(st)
+        return rho1, t, st
+
+    monkeypatch.setattr(wt.WholeTrajectoryNLP, "solve", cut_first)
     sc = prpr_nlp.load_scenario(prpr_nlp.configs_dir() / "spiral_opposite.yaml",
                                 solver={"lower_bound": False, "second_stage": "none", "segment_refine": 0})
     r = prpr_nlp.solve(sc, "global", ["31"])
     (first, *_) = r.stats["starts"]
-    assert r.ok and first["update"] == "adaptive", first
-    assert first["monotone"]["result_N"] > first["start_N"] > first["result_N"]
+    assert cut and r.ok and first["update"] == "adaptive", first
+    assert first["monotone"]["iterations"] == 3 and first["monotone"]["result_N"] is None  # off its checks
+    assert first["start_N"] > first["result_N"]
     assert r.max_force_N == pytest.approx(first["result_N"], rel=1e-9) and r.max_force_N < 270.0
 
 
