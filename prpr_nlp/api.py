@@ -8,7 +8,11 @@ from __future__ import annotations
 
 import copy
 import multiprocessing
+import numbers
+import os
 from pathlib import Path
+
+import numpy as np
 
 from . import interrupt
 from .evaluation.case_result import CaseResult
@@ -86,11 +90,14 @@ def load_scenario(source, **overrides) -> Scenario:
     (101, 37)
     """
     if isinstance(source, Scenario):
-        raw, base_dir = source.to_dict(), source.base_dir
+        raw, base_dir = _as_dict(source, "load_scenario"), source.base_dir
     elif isinstance(source, dict):
         raw, base_dir = copy.deepcopy(source), "."
-    else:
+    elif isinstance(source, (str, os.PathLike)) and not isinstance(source, bytes):
         raw, base_dir = yaml_file.read_yaml(source), Path(source).parent
+    else:
+        raise TypeError(f"load_scenario: source must be a path, a mapping or a Scenario, got "
+                        f"{type(source).__name__} {str(source)[:80]!r}")
     if overrides:
         if not isinstance(raw, dict):
             raise ScenarioError("scenario", "must be a mapping of sections", raw)
@@ -129,13 +136,26 @@ def solve(scenario: Scenario, method: str, fixed=(), *, case: str | None = None,
     >>> round(res.max_force_N, 1), round(res.energy_J, 1)
     (387.3, 197.9)
     """
-    _check_scenario(scenario, "solve")
+    scenario = _check_scenario(scenario, "solve")
     if case is not None:
-        spec = scenario.case(case)
+        if isinstance(case, bool) or not isinstance(case, (str, numbers.Integral)):
+            raise ScenarioError("case", "must be a case id (or index) of the scenario", case)
+        try:
+            spec = scenario.case(case)
+        except (KeyError, IndexError):
+            raise ScenarioError("case", "no case of the scenario has this id (or index)", case) from None
     else:
         raw = {"method": method, **options}
-        if options.get("manipulator") != "3-RPR" and (fixed or method != "evaluate"):
-            raw["fixed"] = [fixed] if isinstance(fixed, str) else list(fixed)
+        if isinstance(fixed, str):
+            fixed = [fixed]
+        elif isinstance(fixed, (dict, bytes)) or not hasattr(fixed, "__iter__"):
+            raise ScenarioError("fixed", "must be a list of held base actuators, e.g. ['11', '31']", fixed)
+        fixed = [int(f) if isinstance(f, numbers.Integral) and not isinstance(f, bool) else f for f in fixed]
+        if options.get("manipulator") == "3-RPR":
+            if fixed:  # as in a scenario's case: no base joint to hold
+                raise ScenarioError("fixed", "does not apply to the 3-RPR", fixed)
+        elif fixed or method != "evaluate":
+            raw["fixed"] = fixed
         try:
             one = scenario_io.from_dict({**scenario.to_dict(), "cases": [raw]}, base_dir=scenario.base_dir)
         except ScenarioError as exc:  # name the keyword argument, not the case list solve() made
@@ -149,11 +169,44 @@ def solve(scenario: Scenario, method: str, fixed=(), *, case: str | None = None,
         return run_case(scenario, spec, tr, scenario.build_wrench(tr))
 
 
-def _check_scenario(scenario, where: str) -> None:
-    """A ``TypeError`` unless ``scenario`` is a :class:`Scenario` (a path or a mapping is loaded first)."""
+def _as_dict(scenario: Scenario, where: str) -> dict:
+    """``scenario.to_dict()``, or one line if it cannot be read back (a field replaced by hand)."""
+    try:
+        return scenario.to_dict()
+    except (AttributeError, TypeError, ValueError) as exc:
+        raise ScenarioError("scenario", f"is not a valid Scenario ({where}; changed without validation? use "
+                            f"prpr_nlp.load_scenario(scenario, section=...)): {exc}", show_value=False) from None
+
+
+def _check_scenario(scenario, where: str) -> Scenario:
+    """``scenario`` validated again: a ``TypeError`` unless it is a :class:`Scenario` (a path or a mapping is
+    loaded first), a :class:`ScenarioError` if it no longer passes the schema. A Scenario is a frozen
+    dataclass, and ``dataclasses.replace`` makes one without the schema: a case id of ``../x`` so made wrote
+    its CSV outside the results folder."""
     if not isinstance(scenario, Scenario):
         raise TypeError(f"{where}: scenario must be a Scenario, from prpr_nlp.load_scenario(path or dict), "
                         f"got {type(scenario).__name__} {str(scenario)[:80]!r}")
+    return scenario_io.from_dict(_as_dict(scenario, where), base_dir=scenario.base_dir)
+
+
+def _flag(name: str, value) -> bool:
+    """A true-or-false option: ``force="no"`` was taken as true, and cleared the folder."""
+    if not isinstance(value, (bool, np.bool_)):
+        raise ScenarioError(name, "must be true or false", value)
+    return bool(value)
+
+
+def _folder(name: str, out):
+    """``out`` as a Path (None stays None), or one line naming the option."""
+    if out is None:
+        return None
+    if isinstance(out, bytes) or not isinstance(out, (str, os.PathLike)):
+        raise ScenarioError(name, "must be a folder path (str or Path)", out)
+    if str(out) == "":
+        raise ScenarioError(name, "must name a folder", "")
+    if "\0" in str(out):
+        raise ScenarioError(name, "must not hold a NUL character", out)
+    return Path(out)
 
 
 def _select(scenario: Scenario, methods) -> list:
@@ -211,7 +264,7 @@ def run(scenario: Scenario, out=None, methods=None, jobs: int = 1, progress=None
     RunInterrupted
         Ctrl-C or SIGTERM; ``.result`` holds the finished cases (also in ``out``).
     """
-    _check_scenario(scenario, "run")
+    scenario = _check_scenario(scenario, "run")
     if getattr(multiprocessing.current_process(), "_inheriting", False):
         # a worker process importing the user's script (spawn runs it again, as __mp_main__): its top-level
         # run() would start a run of its own, into a folder the parent may hold (whatever its jobs: a serial
@@ -220,19 +273,21 @@ def run(scenario: Scenario, out=None, methods=None, jobs: int = 1, progress=None
                            "import the script again, so its top level must be guarded by "
                            "'if __name__ == \"__main__\":' (Python's multiprocessing, 'spawn')")
     cases = _select(scenario, methods)
-    if isinstance(jobs, bool) or not isinstance(jobs, int):
+    if isinstance(jobs, bool) or not isinstance(jobs, numbers.Integral):
         raise ScenarioError("jobs", "must be an integer", jobs)
+    jobs = int(jobs)
     if jobs < 1:
         raise ScenarioError("jobs", "must be at least 1", jobs)
+    resume, force = _flag("resume", resume), _flag("force", force)
     if progress is not None and not callable(progress):  # else it fails after the first case, the folder written
         raise TypeError(f"run: progress must be callable (or None), got {type(progress).__name__} {progress!r:.80}")
     option = "resume" if resume else "out"
     if resume and force:
         raise ScenarioError("force", "does not go with resume (it would clear what the resume keeps)", True)
-    if out is not None and str(out) == "":
-        raise ScenarioError(option, "must name a folder", "")
+    out = _folder(option, out)
+    if resume and out is None:
+        raise ScenarioError("resume", "needs out, the results folder to resume", True)
     check_size(scenario, max_poses)
-    out = None if out is None else Path(out)
     if out is not None:
         output_folder.check_writable(out, option)
         if resume and not (out / "summary.json").is_file():

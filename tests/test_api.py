@@ -1,5 +1,6 @@
 """The documented Python API, used as a researcher's script would use it."""
 
+from dataclasses import replace
 import os
 import subprocess
 import sys
@@ -112,11 +113,39 @@ def test_cases_by_id_and_index_and_overrides():
     (lambda sc: prpr_nlp.load_results(ROOT / "nowhere"), prpr_nlp.ResultsError, "results: not a folder"),
     (lambda sc: prpr_nlp.solve(sc, method="evaluate", manipulator="3-RPR").plot("nope"), ValueError,
      "kind: must be one of forces, lengths"),
+    # a hostile review's (2026-12-24): each was a raw TypeError, KeyError or IndexError, or silently accepted
+    (lambda sc: prpr_nlp.run(sc, out="o", force="no"), prpr_nlp.ScenarioError, "^force: must be true or false"),
+    (lambda sc: prpr_nlp.run(sc, out="o", resume=1), prpr_nlp.ScenarioError, "^resume: must be true or false"),
+    (lambda sc: prpr_nlp.run(sc, resume=True), prpr_nlp.ScenarioError, "^resume: needs out"),
+    (lambda sc: prpr_nlp.run(sc, out=5), prpr_nlp.ScenarioError, "^out: must be a folder path"),
+    (lambda sc: prpr_nlp.run(sc, out=b"o"), prpr_nlp.ScenarioError, "^out: must be a folder path"),
+    (lambda sc: prpr_nlp.run(sc, out="a\0b"), prpr_nlp.ScenarioError, "^out: must not hold a NUL"),
+    (lambda sc: prpr_nlp.solve(sc, "ppmp", 11), prpr_nlp.ScenarioError, r"^fixed: must be a list of held"),
+    (lambda sc: prpr_nlp.solve(sc, None, case="nope"), prpr_nlp.ScenarioError, "^case: no case of the scenario"),
+    (lambda sc: prpr_nlp.solve(sc, None, case=True), prpr_nlp.ScenarioError, "^case: must be a case id"),
+    (lambda sc: prpr_nlp.solve(sc, "evaluate", ["11"], manipulator="3-RPR"), prpr_nlp.ScenarioError,
+     "^fixed: does not apply to the 3-RPR"),
+    (lambda sc: prpr_nlp.load_scenario(None), TypeError, "^load_scenario: source must be a path, a mapping"),
+    (lambda sc: prpr_nlp.load_scenario(b"s.yaml"), TypeError, "^load_scenario: source must be a path"),
+    (lambda sc: prpr_nlp.run(replace(sc, cases=(replace(sc.cases[0], id="../../x"),)), out="o"),
+     prpr_nlp.ScenarioError, r"^cases\[0\]\.id: may only hold"),
+    (lambda sc: prpr_nlp.solve(replace(sc, name=None), "ppmp"), prpr_nlp.ScenarioError, "^name: must be"),
+    (lambda sc: prpr_nlp.run(replace(sc, cases=["junk"])), prpr_nlp.ScenarioError, r"^cases\[0\]: must be a"),
 ])
-def test_errors_subclass_builtins_and_name_the_key(call, error, match):
+def test_errors_subclass_builtins_and_name_the_key(call, error, match, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
     sc = prpr_nlp.load_scenario(SPIRAL, trajectory={"poses": 41})
     with pytest.raises(error, match=match):
         call(sc)
+    assert not list(tmp_path.iterdir()) and not (tmp_path.parent / "x.csv").exists()  # nothing written
+
+
+def test_numpy_integers_pass_where_integers_do():
+    """``jobs=np.int64(1)`` was refused as not an integer while the scenario's keys take numpy numbers."""
+    held = {"method": "evaluate", "fixed": ["11", "21", "31"], "initial_rho1_m": [0.2, 0.2, 0.2]}
+    sc = prpr_nlp.load_scenario(SPIRAL, trajectory={"poses": 41}, cases=[held])
+    assert prpr_nlp.run(sc, jobs=np.int64(1)).cases[0].ok
+    assert prpr_nlp.solve(sc, "ppmp", [np.int64(11)]).fixed == ["11"]
 
 
 def test_status_kinds_classify_every_status_text():
