@@ -933,3 +933,23 @@ def test_landscape_poses_beyond_the_results_are_refused(tmp_path):
     assert line == "error: --landscape-poses: must be poses of the results (0 to 40), got 99999", line
     assert not (out / "figures").exists()
     assert run_cli("plot", out, "--landscape-poses", "3,40", "--quiet").returncode == 0
+
+
+# --- the hostile review of 2026-12-24 ---------------------------------------------------
+
+def test_a_case_id_too_long_for_its_files_is_refused_and_the_longest_runs_and_plots(tmp_path):
+    """A 240-character id passed the schema, then the run ended in an ``OSError: File name too long``
+    traceback at its first CSV (exit 1, a folder no run would take again). Ids are at most
+    ``MAX_ID`` (200) characters: a longer one is one line; one of 200 runs, its figures drawn too."""
+    from prpr_nlp.io.scenario import MAX_ID
+
+    case = {"method": "evaluate", "manipulator": "3-RPR"}
+    long = write_yaml(tmp_path / "long.yaml", spiral_dict(41, cases=[{**case, "id": "a" * (MAX_ID + 1)}]))
+    line = _one_line(run_cli("run", long, "--out", tmp_path / "no"))
+    assert line.startswith("error: cases[0].id: is 201 characters long, more than 200"), line
+    assert not (tmp_path / "no").exists()
+    ok = write_yaml(tmp_path / "ok.yaml", spiral_dict(41, cases=[{**case, "id": "b" * MAX_ID}]))
+    p = run_cli("run", ok, "--out", tmp_path / "out", "--plots", "--quiet")
+    assert p.returncode == 0 and p.stderr == "", p.stderr
+    assert (tmp_path / "out" / "cases" / f"{'b' * MAX_ID}.csv").is_file()
+    assert any(f.name.startswith("b" * MAX_ID) for f in (tmp_path / "out" / "figures").iterdir())

@@ -164,6 +164,12 @@ def _fixed(path, v) -> list[tuple[str, ...]]:
     return [tuple(sorted(out))]
 
 
+#: The longest case id: it names the case's CSV and figures (``{id}_accelerations.png``) and their temporary
+#: files while written (``.{name}.XXXXXXXX.tmp``), 32 characters more at most, within the 255 of a file name.
+#: A 240-character id passed, then the run ended in an OSError traceback at its first CSV.
+MAX_ID = 200
+
+
 #: Memory a DP grid may take, about 16 bytes per pose and grid state (two float64 tables, one per
 #: sign of det(J2); the states are the cube of the grid points over the stroke). Measured on the
 #: seed (801 poses): 0.17 GB at 21 points, 0.93 GB at 41, 1.7 GB at 51. A grid above it is refused
@@ -288,6 +294,9 @@ def _cases(raw, manip: dict, solver: dict) -> list[CaseSpec]:
                 cid += "_guard"
             if not re.fullmatch(r"[A-Za-z0-9_.+-]+", cid):
                 raise ScenarioError(f"{path}.id", "may only hold letters, digits and _ . + -", cid)
+            if len(cid) > MAX_ID:
+                raise ScenarioError(f"{path}.id", f"is {len(cid)} characters long, more than {MAX_ID}: it names the "
+                                    "case's files, whose names the file system caps at 255", cid)
             if cid in seen:
                 raise ScenarioError(f"{path}.id", f"duplicate case id (also cases[{seen[cid]}]); set a distinct id",
                                     cid)
