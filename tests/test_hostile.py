@@ -953,3 +953,48 @@ def test_a_case_id_too_long_for_its_files_is_refused_and_the_longest_runs_and_pl
     assert p.returncode == 0 and p.stderr == "", p.stderr
     assert (tmp_path / "out" / "cases" / f"{'b' * MAX_ID}.csv").is_file()
     assert any(f.name.startswith("b" * MAX_ID) for f in (tmp_path / "out" / "figures").iterdir())
+
+
+def _tamper_huge(doc, out):
+    doc["cases"][0]["max_force_N"] = 10 ** 400  # made math.isfinite raise OverflowError
+
+
+def _tamper_manipulator(doc, out):
+    doc["cases"][0]["manipulator"] = "6-UPS"
+
+
+def _tamper_fixed(doc, out):
+    doc["cases"][0]["fixed"] = ["99"]
+
+
+def _tamper_fifo(doc, out):
+    (out / CASE_CSV).unlink()
+    os.mkfifo(out / CASE_CSV)  # every reader waited for a writer, forever
+
+
+@pytest.mark.parametrize("tamper,says", [
+    (_tamper_huge, "has a max_force_N that is not a number"),
+    (_tamper_manipulator, "has a manipulator or method that is not a scenario's"),
+    (_tamper_fixed, "has a fixed that is not a list of held base actuators"),
+    (_tamper_fifo, "the CSV of case evaluate_fixed-11-21-31 is not a file"),
+], ids=["huge-number", "manipulator", "fixed", "fifo"])
+def test_a_tampered_folder_is_one_line_to_plot_and_run_again_on_resume(tmp_path, tamper, says):
+    """Each was a traceback (OverflowError, ValueError) or a reader waiting forever (a FIFO as a case's CSV)."""
+    scenario, out = _evaluate_run(tmp_path)
+    doc = _summary(out)
+    tamper(doc, out)
+    (out / "summary.json").write_text(json.dumps(doc))
+    assert says in _one_line(run_cli("plot", out, timeout=60))
+    with pytest.raises(prpr_nlp.ResultsError, match=says):
+        prpr_nlp.load_results(out)
+    p = run_cli("run", scenario, "--resume", out, "--quiet", timeout=60)
+    assert p.returncode == 0, p.stderr
+    assert [c["status"] for c in assert_folder_matches_summary(out)["cases"]] == ["ok"]
+
+
+def test_inputs_that_are_not_a_mapping_refuse_the_resume_in_one_line(tmp_path):
+    scenario, out = _evaluate_run(tmp_path)
+    doc = _summary(out)
+    doc["inputs"] = [1]  # was an AttributeError traceback
+    (out / "summary.json").write_text(json.dumps(doc))
+    assert "inputs are not a mapping" in _one_line(run_cli("run", scenario, "--resume", out))

@@ -24,8 +24,9 @@ from ..evaluation.metrics import (
 )
 from ..evaluation.run_result import RunResult
 from ..exceptions import ResultsError, ScenarioError
-from ..methods.registry import CANONICAL_FRAME
-from ..model import Geometry, Model
+from ..methods.registry import CANONICAL_FRAME, METHODS
+from ..model import MANIPULATORS, Geometry, Model
+from ..model.combinations import BASE_ACTUATORS
 from ..model.frame import solved_inputs
 from .files import read_steps_csv
 
@@ -48,6 +49,16 @@ def read_json(f: Path):
         raise ValueError("nested too deeply to be a results summary") from None
 
 
+def _number(v) -> bool:
+    """A finite JSON number (an integer of 400 digits made ``math.isfinite`` raise ``OverflowError``)."""
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        return False
+    try:
+        return math.isfinite(v)
+    except OverflowError:
+        return False
+
+
 def entry_problem(entry) -> str | None:
     """What is wrong with one case entry of summary.json (None: nothing)."""
     if not isinstance(entry, dict):
@@ -59,11 +70,9 @@ def entry_problem(entry) -> str | None:
         if not isinstance(entry[k], str):
             return f"has a {k} that is not a string"
     for k in _NUMBER_FIELDS:
-        v = entry[k]
-        if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v)):
+        if entry[k] is not None and not _number(entry[k]):
             return f"has a {k} that is not a number"
-    v = entry["wall_s"]
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+    if not _number(entry["wall_s"]):
         return "has a wall_s that is not a number"
     if isinstance(entry["singularity_crossings"], bool) or not isinstance(entry["singularity_crossings"], int):
         return "has a singularity_crossings that is not an integer"
@@ -71,6 +80,19 @@ def entry_problem(entry) -> str | None:
         return "has a fixed or initial_rho1_m that is not a list"
     if not isinstance(entry["singularity_guard"], bool):
         return "has a singularity_guard that is not true or false"
+    # as a scenario's cases: what the figures and a resume rebuild the case from (an unknown manipulator
+    # or actuator was loaded, then `plot` ended in a ValueError traceback)
+    if entry["manipulator"] not in MANIPULATORS or entry["method"] not in METHODS:
+        return "has a manipulator or method that is not a scenario's"
+    if entry["initial"] not in ("given", "optimise"):
+        return "has an initial that is not given or optimise"
+    held = entry["fixed"]
+    if any(not isinstance(f, str) or f not in BASE_ACTUATORS for f in held) or len(set(held)) < len(held) or (
+            held and entry["manipulator"] != "3-PRPR"):
+        return "has a fixed that is not a list of held base actuators"
+    rho = entry["initial_rho1_m"]
+    if rho and (len(rho) != 3 or not all(_number(x) for x in rho)):
+        return "has an initial_rho1_m that is not three lengths"
     if not re.fullmatch(r"[A-Za-z0-9_.+-]+", entry["case"]):  # as the scenario's case ids: no path in it
         return "has a case id that is not a scenario's"
     if entry["steps_csv"] and entry["steps_csv"] != f"cases/{entry['case']}.csv":
@@ -111,6 +133,8 @@ def load_summary(out_dir) -> dict:
 def load_steps(out_dir, case: dict) -> dict[str, np.ndarray]:
     """The per-pose columns of one case, as written by the run."""
     f = Path(out_dir) / case.get("steps_csv", f"cases/{case.get('case')}.csv")
+    if not f.is_file():  # a FIFO in its place made every reader wait forever
+        raise ResultsError("results", f"the CSV of case {case.get('case')} is not a file", str(f))
     try:
         steps = read_steps_csv(f)
     except (OSError, ValueError, IndexError) as exc:
@@ -165,6 +189,8 @@ def same_run(doc, scenario) -> str | None:
         return "its summary.json is not a results summary"
     if doc["scenario"] != json.loads(json.dumps(scenario.to_dict())):
         return "the results come from a different scenario: the resolved scenarios differ"
+    if not isinstance(doc.get("inputs", {}), dict):
+        return "its summary.json's inputs are not a mapping of file hashes"
     if doc.get("inputs", {}) != scenario.inputs:
         changed = sorted(k for k in set(scenario.inputs) | set(doc.get("inputs") or {})
                          if (doc.get("inputs") or {}).get(k) != scenario.inputs.get(k))
@@ -186,7 +212,7 @@ def verified_case(out: Path, entry: dict, scenario, tr, F, models: dict, solved=
     if [entry["manipulator"], entry["method"], list(entry["fixed"]), entry["initial"], entry["singularity_guard"]] != [
             spec.manipulator, spec.method, list(spec.fixed), spec.initial, spec.singularity_guard]:
         return None
-    if not entry["steps_csv"]:
+    if not entry["steps_csv"] or not (out / entry["steps_csv"]).is_file():  # a FIFO there would hold the resume
         return None  # a finished case always has its CSV, header only when no pose was solved
     try:
         steps = read_steps_csv(out / entry["steps_csv"])
