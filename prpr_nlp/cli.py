@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import os
 from pathlib import Path
+import re
 import shutil
 import signal
 import sys
@@ -25,10 +26,19 @@ _OPTION = {"out": "--out", "resume": "--resume", "methods": "--methods", "jobs":
 DEFAULT_OUT = "results"
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse, with its errors on one line as every other (it printed the usage first, five lines)."""
+
+    def error(self, message):
+        named = re.fullmatch(r"argument ([^:]+): (.*)", message, re.S)  # "argument --jobs: ..." as "--jobs: ..."
+        text = f"{named[1]}: {named[2]}" if named else message
+        self.exit(2, f"error: {' '.join(text.split())} (see {self.prog} --help)\n")
+
+
 def _parser() -> argparse.ArgumentParser:
     from .methods.registry import METHODS
 
-    p = argparse.ArgumentParser(prog="python -m prpr_nlp",
+    p = _Parser(prog="python -m prpr_nlp",
                                 description="Actuation-force optimisation of the kinematically redundant 3-PRPR.")
     p.add_argument("--version", action="version", version=f"prpr_nlp {__version__}")
     sub = p.add_subparsers(dest="command", required=True)

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from conftest import SPIRAL, recheck_case, run_cli, spiral_dict, write_yaml
+from prpr_nlp.cli import main
 from prpr_nlp.evaluation.case_result import SUMMARY_FIELDS
 from prpr_nlp.evaluation.metrics import CSV_COLUMNS
 from prpr_nlp.io import scenario as S
@@ -191,3 +192,18 @@ def test_unknown_method_on_command_line(tmp_path):
     assert p.stderr.strip() == ("error: --methods: unknown method (one of evaluate, ppmp, ppmp-initial-pose, "
                                 "global), got 'foo'")
     assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("argv,line", [
+    (["run", "s.yaml", "--jobs", "abc"], "error: --jobs: invalid int value: 'abc' (see python -m prpr_nlp run --help)"),
+    (["bogus"], "error: command: invalid choice: 'bogus'"),
+    ([], "error: the following arguments are required: command (see python -m prpr_nlp --help)"),
+    (["sweep"], "error: the following arguments are required: sweep"),
+    (["run", "s.yaml", "--plot-format", "gif"], "error: --plot-format: invalid choice: 'gif'"),
+])
+def test_argument_errors_are_one_line(argv, line, capsys):
+    """argparse's own errors printed the usage first (five lines for run): one line, as every other error."""
+    with pytest.raises(SystemExit) as stop:
+        main(argv)
+    err = capsys.readouterr().err
+    assert stop.value.code == 2 and err.startswith(line) and err.count("\n") == 1, err

@@ -974,7 +974,7 @@ def _tamper_fifo(doc, out):
 
 @pytest.mark.parametrize("tamper,says", [
     (_tamper_huge, "has a max_force_N that is not a number"),
-    (_tamper_manipulator, "has a manipulator or method that is not a scenario's"),
+    (_tamper_manipulator, "has a manipulator that is not a scenario's"),
     (_tamper_fixed, "has a fixed that is not a list of held base actuators"),
     (_tamper_fifo, "the CSV of case evaluate_fixed-11-21-31 is not a file"),
 ], ids=["huge-number", "manipulator", "fixed", "fifo"])

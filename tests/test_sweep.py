@@ -572,3 +572,18 @@ def test_a_port_that_never_answers_is_given_up_in_bounded_time(tmp_path, monkeyp
             prpr_nlp.sweep(sweep_dict(methods=["ppmp"]), tmp_path / "o", scheduler=f"tcp://127.0.0.1:{s.getsockname()[1]}")
         assert time.time() - t0 < 30
     assert not (tmp_path / "o").exists()
+
+
+def test_workers_are_capped_at_the_cases_and_numpy_integers_pass(tmp_path):
+    """``--workers 1000000000`` started that many Dask workers (6 GB in 16 s, SIGTERM unheard); as ``run --jobs``,
+    the local cluster has no more workers than the sweep has cases. ``workers=np.int64(1)`` was refused."""
+    import numpy as np
+
+    one = sweep_dict(vary={"manipulator.platform_side_m": [0.05]}, methods=["ppmp"])
+    one["base"]["cases"] = [{"method": "ppmp", "fixed": ["11", "31"]}]
+    lines = []
+    res = prpr_nlp.sweep(one, tmp_path / "a", workers=10 ** 9, progress=lines.append)
+    assert all(c.ok for p in res.points.values() for c in p.cases)
+    assert any(line.startswith("started a local Dask cluster of 1 worker process(es)") for line in lines), lines
+    res = prpr_nlp.sweep(one, tmp_path / "b", workers=np.int64(1))
+    assert all(c.ok for p in res.points.values() for c in p.cases)

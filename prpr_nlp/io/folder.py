@@ -24,7 +24,7 @@ from ..evaluation.metrics import (
 )
 from ..evaluation.run_result import RunResult
 from ..exceptions import ResultsError, ScenarioError
-from ..methods.registry import CANONICAL_FRAME, METHODS
+from ..methods.registry import CANONICAL_FRAME
 from ..model import MANIPULATORS, Geometry, Model
 from ..model.combinations import BASE_ACTUATORS
 from ..model.frame import solved_inputs
@@ -81,9 +81,9 @@ def entry_problem(entry) -> str | None:
     if not isinstance(entry["singularity_guard"], bool):
         return "has a singularity_guard that is not true or false"
     # as a scenario's cases: what the figures and a resume rebuild the case from (an unknown manipulator
-    # or actuator was loaded, then `plot` ended in a ValueError traceback)
-    if entry["manipulator"] not in MANIPULATORS or entry["method"] not in METHODS:
-        return "has a manipulator or method that is not a scenario's"
+    # or actuator was loaded, then `plot` ended in a ValueError traceback; a method's name is only shown)
+    if entry["manipulator"] not in MANIPULATORS:
+        return "has a manipulator that is not a scenario's"
     if entry["initial"] not in ("given", "optimise"):
         return "has an initial that is not given or optimise"
     held = entry["fixed"]

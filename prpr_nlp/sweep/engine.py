@@ -21,6 +21,7 @@ from contextlib import contextmanager, nullcontext
 import json
 import logging
 from multiprocessing import resource_tracker
+import numbers
 import os
 from pathlib import Path
 import shutil
@@ -336,8 +337,10 @@ def sweep(source, out, scheduler=None, workers=None, resume=False, progress=None
         Ctrl-C or SIGTERM; ``.result`` holds the finished points (also in ``out``).
     """
     spec = source if isinstance(source, SweepSpec) else load_sweep(source)
-    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, numbers.Integral) or workers < 1):
         raise ScenarioError("workers", "must be at least 1", workers)
+    if workers is not None:  # as run's --jobs: no more workers than cases (10**9 asked filled 6 GB in 16 s)
+        workers = min(int(workers), max(1, sum(len(p.scenario.cases) for p in spec.points)))
     if scheduler is not None and workers is not None:
         raise ScenarioError("workers", "applies to the local cluster only, not with a scheduler", workers)
     if scheduler is not None and (not isinstance(scheduler, str) or not scheduler):
