@@ -138,6 +138,10 @@ BAD = [
     ("method", {"methods": ["fast"]}, "error: methods[0]: unknown method"),
     ("duplicate point", {"vary": {"manipulator.platform_side_m": [0.05, 0.05]}},
      "error: points[1]: has the same values as points[0]"),
+    ("resolve alike", {"vary": {"solver.seed": [1, 1.0]}},
+     "error: points[1]: resolves to the scenario of points[0] (solver.seed=1.0)"),
+    ("set and varied", {"vary": {"solver.seed": [1, 2]}, "set": {"solver.seed": 3}},
+     "error: set.solver.seed: is varied too (vary.solver.seed): set it in one place"),
     ("ids collide", {"vary": {"name": ["a/b", "a_b"]}},
      "error: points[1]: has the id 'name=a_b' of points[0] (name=a_b, there name=a/b): an id keeps letters, digits "
      "and _ . + = - of the values alone, so they must differ there"),

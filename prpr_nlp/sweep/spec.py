@@ -240,15 +240,21 @@ def load_sweep(source) -> SweepSpec:
     if mode not in MODES:
         raise ScenarioError("mode", f"must be one of {', '.join(MODES)}", mode)
     base, base_dir = _base(raw, sweep_dir)
-    for key, value in _fixed_values(raw).items():
+    fixed_values = _fixed_values(raw)
+    for key, value in fixed_values.items():
         _set(base, key, value, "set")
     vary = _vary(raw)
+    for key in fixed_values:  # a key both set and varied: vary won, and set was silently lost
+        both = [v for v in vary if v == key or v.startswith(key + ".") or key.startswith(v + ".")]
+        if both:
+            raise ScenarioError(f"set.{key}", f"is varied too (vary.{both[0]}): set it in one place", None,
+                                show_value=False)
     methods = _methods(raw)
     if "cases" in raw:
         if not isinstance(raw["cases"], list) or not raw["cases"]:
             raise ScenarioError("cases", "must be a non-empty list of cases", raw["cases"])
         base["cases"] = copy.deepcopy(raw["cases"])
-    points, seen = [], {}
+    points, seen, same = [], {}, {}
     for i, values in enumerate(_combine(vary, mode)):
         where = f"points[{i}]"
         scenario_raw = copy.deepcopy(base)
@@ -275,6 +281,11 @@ def load_sweep(source) -> SweepSpec:
                        f"digits and {_ID_KEPT} of the values alone, so they must differ there")
             raise ScenarioError(where, problem, None, show_value=False)
         seen[pid] = (i, values)
+        resolved = json.dumps(sc.to_dict(), sort_keys=True, default=str)
+        if resolved in same:  # values that differ but resolve alike ([1, 1.0] of an integer key): one run twice
+            raise ScenarioError(where, f"resolves to the scenario of points[{same[resolved]}] ({label})", None,
+                                show_value=False)
+        same[resolved] = i
         points.append(Point(i, pid, values, sc))
     digest = _digest({"mode": mode, "points": [[p.id, p.scenario.to_dict()] for p in points]})
     return SweepSpec(name=name, keys=tuple(vary), mode=mode, points=tuple(points), hash=digest)
