@@ -208,6 +208,15 @@ def _poses(text: str | None):
 
 
 def cmd_plot(args) -> int:
+    from .exceptions import ScenarioError
+
+    if not args.dir.strip():  # "" was read as the current folder
+        raise ScenarioError("dir", "must name a results folder", args.dir)
+    if (Path(args.dir) / "sweep.json").is_file():  # a sweep's figures are its own: these options were ignored
+        for given, option in ((args.cases, "--cases"), (args.landscape_poses, "--landscape-poses")):
+            if given is not None:
+                raise ScenarioError(option, "applies to a results folder, not a sweep's (plot DIR/points/ID "
+                                    f"{option} ...)", given)
     cases = None if args.cases is None else [c.strip() for c in args.cases.split(",") if c.strip()]
     _plot(args.dir, args.format, cases, _poses(args.landscape_poses), args.quiet)
     return 0

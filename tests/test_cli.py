@@ -207,3 +207,15 @@ def test_argument_errors_are_one_line(argv, line, capsys):
         main(argv)
     err = capsys.readouterr().err
     assert stop.value.code == 2 and err.startswith(line) and err.count("\n") == 1, err
+
+
+def test_plot_of_no_folder_or_of_a_sweep_with_a_results_option_is_one_line(tmp_path, capsys):
+    """``plot ""`` drew the current folder's figures; ``plot SWEEP --cases X`` ignored ``--cases``."""
+    assert main(["plot", ""]) == 2
+    assert capsys.readouterr().err == "error: dir: must name a results folder, got ''\n"
+    (tmp_path / "sweep.json").write_text("{}")
+    for option in ("--cases", "--landscape-poses"):
+        assert main(["plot", str(tmp_path), option, "1"]) == 2
+        err = capsys.readouterr().err
+        assert err.startswith(f"error: {option}: applies to a results folder, not a sweep's") and err.count("\n") == 1
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["sweep.json"]
