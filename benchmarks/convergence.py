@@ -43,7 +43,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from run import OUT, machine  # noqa: E402  (benchmarks/run.py: the results folder, the machine line)
+from run import OUT, machine, positive, table_name  # noqa: E402  (benchmarks/run.py: the results folder, ...)
 
 from prpr_nlp.methods.global_starts import REFINE_WITHIN  # noqa: E402
 from prpr_nlp.model.combinations import DOKR_COMBINATIONS, fixed_tag  # noqa: E402
@@ -278,10 +278,14 @@ def main(argv=None) -> int:
     p.add_argument("--quick", action="store_true", help="two values per study at 101 to 201 poses (a smoke run)")
     p.add_argument("--studies", default=",".join(STUDIES), help="comma-separated (default: %(default)s)")
     p.add_argument("--lower-bound", action="store_true", help="compute the lower bound too (default: off)")
-    p.add_argument("--case-timeout", type=float, default=600.0, help="seconds per case (default: %(default)s)")
-    p.add_argument("--budget-min", type=float, default=75.0, help="whole-run budget (default: %(default)s)")
-    p.add_argument("--name", default=None, help="results file name (default: convergence, convergence-quick)")
+    p.add_argument("--case-timeout", type=positive(float), default=600.0,
+                   help="seconds per case (default: %(default)s)")
+    p.add_argument("--budget-min", type=positive(float), default=75.0, help="whole-run budget (default: %(default)s)")
+    p.add_argument("--name", default=None, type=table_name,
+                   help="results file name (default: convergence, convergence-quick)")
     args = p.parse_args(argv)
+    if args.command == "_case" and len(args.args) != 1:
+        p.error("_case: one argument, the case's JSON")
     if args.command == "_case":
         poses, grid, refine, fixed, lower = json.loads(args.args[0])
         print(json.dumps(run_case(poses, grid, refine, tuple(fixed), lower)))
@@ -293,6 +297,8 @@ def main(argv=None) -> int:
             raise SystemExit(f"--studies: unknown study {s!r} (one of {', '.join(studies)})")
     studies = {s: studies[s] for s in wanted}
     fixed = parse_fixed(args.fixed or (QUICK_FIXED if args.quick else DEFAULT_FIXED))
+    if not fixed or not studies:  # "--fixed ," wrote empty tables over the committed ones
+        p.error("--fixed and --studies: at least one combination and one study")
     name = args.name or ("convergence-quick" if args.quick else "convergence")
     title = "Convergence of method global: DP grid, poses, refined starts (configs/spiral.yaml)"
     rows, cases = plan(base, studies, fixed)

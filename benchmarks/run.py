@@ -22,6 +22,7 @@ import json
 import os
 from pathlib import Path
 import platform
+import re
 import statistics
 import subprocess
 import sys
@@ -47,6 +48,27 @@ OUT = ROOT / "benchmarks" / "results"
 def machine() -> str:
     return (f"{datetime.date.today().isoformat()}, {platform.machine()}, {os.cpu_count()} cores, "
             f"Python {platform.python_version()}")
+
+
+def positive(kind):
+    """An argparse type: a number of ``kind`` (int or float) above 0 (``--repeats 0`` became the default)."""
+    def parse(text):
+        try:
+            v = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"must be {'an integer' if kind is int else 'a number'}, "
+                                             f"got {text!r}") from None
+        if not v > 0:
+            raise argparse.ArgumentTypeError(f"must be above 0, got {text!r}")
+        return v
+    return parse
+
+
+def table_name(text: str) -> str:
+    """An argparse type: a table's file name in benchmarks/results (``--name ../../x`` wrote outside it)."""
+    if not re.fullmatch(r"[A-Za-z0-9_][A-Za-z0-9_.-]*", text):
+        raise argparse.ArgumentTypeError(f"must be a file name of letters, digits and _ . - (no folder), got {text!r}")
+    return text
 
 
 def write_table(name: str, title: str, header: list[str], rows: list[list], note: str = "") -> None:
@@ -493,7 +515,8 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("suite", choices=[*SUITES, "all", "_scale_one", "_case_one", "_scaling_table"])
     p.add_argument("args", nargs="*", help=argparse.SUPPRESS)
-    p.add_argument("--repeats", type=int, default=None, help="runs per figure (default: 11 for step2, 3 else)")
+    p.add_argument("--repeats", type=positive(int), default=None,
+                   help="runs per figure (default: 11 for step2, 3 else)")
     args = p.parse_args(argv)
     if args.suite == "_scale_one":  # internal: one scaling measurement in its own process
         print(json.dumps(_scale_one(args.args[0], int(args.args[1]), args.repeats or 1)))

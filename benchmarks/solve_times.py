@@ -20,7 +20,7 @@ import sys
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
-from run import write_table  # noqa: E402
+from run import positive, table_name, write_table  # noqa: E402
 
 
 def summaries(folder: Path) -> list[Path]:
@@ -52,12 +52,17 @@ def solves(summary: Path):
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("dirs", nargs="+", type=Path)
-    ap.add_argument("--name", default="solve_times")
-    ap.add_argument("--top", type=int, default=5)
+    ap.add_argument("--name", default="solve_times", type=table_name)
+    ap.add_argument("--top", type=positive(int), default=5)
     a = ap.parse_args(argv)
     summary_rows, slow_rows = [], []
     for d in a.dirs:
-        rows = sorted((r for s in summaries(d) for r in solves(s)), reverse=True)
+        if not d.is_dir():
+            ap.error(f"{d}: not a folder")
+        try:
+            rows = sorted((r for s in summaries(d) for r in solves(s)), reverse=True)
+        except (OSError, ValueError, KeyError, TypeError, AttributeError) as exc:  # a summary not of a run's
+            ap.error(f"{d}: cannot read its summaries ({type(exc).__name__}: {exc})")
         if not rows:
             print(f"{d}: no global solves found", file=sys.stderr)
             continue
@@ -66,6 +71,9 @@ def main(argv=None) -> int:
                              sum(r[0] > 10 * med for r in rows)])
         for r in rows[: a.top]:
             slow_rows.append([d.name, round(r[0], 2), round(r[0] / med, 2), r[1], r[2], r[3], r[4], r[5]])
+    if not summary_rows:  # nothing to write: the committed tables stay as they are
+        print("no global solves in any folder: nothing written", file=sys.stderr)
+        return 1
     header = ["folder", "solves", "median_s", "max_s", "max_over_median", "above_10x"]
     write_table(a.name, "IPOPT solves of method global against the median solve", header, summary_rows,
                 "Solve times are wall times in the stats (`solve_s`), as measured in the runs that wrote the "

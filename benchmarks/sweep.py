@@ -27,8 +27,12 @@ import time
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+from run import positive  # noqa: E402  (benchmarks/run.py: a positive number's argparse type)
 
 import prpr_nlp  # noqa: E402
+from prpr_nlp.exceptions import ScenarioError  # noqa: E402
 from prpr_nlp.sweep.spec import load_sweep  # noqa: E402
 
 OUT = ROOT / "benchmarks" / "results"
@@ -64,16 +68,23 @@ def time_runs(path, jobs: int) -> tuple[float, dict]:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sweep", default=str(ROOT / "configs" / "sweep_quick.yaml"))
-    ap.add_argument("--repeats", type=int, default=1)
+    ap.add_argument("--repeats", type=positive(int), default=1)
     ap.add_argument("--workers", default="1,2", help="comma-separated worker counts (default: %(default)s)")
     args = ap.parse_args(argv)
-    spec = load_sweep(args.sweep)
+    try:
+        counts = [positive(int)(x) for x in args.workers.split(",")]
+    except argparse.ArgumentTypeError as exc:
+        ap.error(f"--workers: {exc}")
+    try:
+        spec = load_sweep(args.sweep)
+    except ScenarioError as exc:
+        ap.error(f"--sweep: {exc}")
     n_cases = sum(len(p.scenario.cases) for p in spec.points)
     header = ["workers / jobs", "sweep (Dask) s", "run --jobs s", "Dask overhead %", "sweep: sum of case walls s",
               "run: sum of case walls s", "same numbers"]
     rows = []
     started = machine()
-    for n in [int(x) for x in args.workers.split(",")]:
+    for n in counts:
         dask_t, run_t, dask_c, run_c, same = [], [], [], [], True
         for _ in range(args.repeats):  # interleaved, so that a change of the machine's load hits both
             t, c, a = time_sweep(args.sweep, n)
