@@ -27,7 +27,7 @@ from prpr_nlp.io.scenario import from_dict, load
 
 SEED = 6  # the number; change it to explore, keep it fixed in CI
 N_MUTATIONS = 1500
-N_CLI = 30
+N_CLI = 20  # command-line runs of the sample (30 took 21 s of CI's 15 minutes; the in-process 1,500 stay)
 BUDGET_S = 30  # per in-process mutation; a valid 200,000-pose spiral validates in ~4 s
 CLI_TIMEOUT_S = 120
 

@@ -759,8 +759,8 @@ def test_the_candidate_check_applies_the_nlps_leg_swing_limit():
     assert check(model, tr, F, r.rho1, narrow, margin) is None
 
 
-@pytest.mark.parametrize("turn_deg,legs", [(120.0, [210.0, 330.0, 90.0]),
-                                           pytest.param(37.0, [127.0, 247.0, 367.0], marks=pytest.mark.slow)])
+@pytest.mark.slow  # 25 s at 120 degrees: CI's turned scene is test_rotated_scenario_gives_identical_results's circle
+@pytest.mark.parametrize("turn_deg,legs", [(120.0, [210.0, 330.0, 90.0]), (37.0, [127.0, 247.0, 367.0])])
 def test_a_turned_figure_eight_gives_the_same_numbers(tmp_path, turn_deg, legs):
     """tests/scenarios/figure_eight.yaml through the 101 waypoints of figure_eight_101.csv, turned
     about the base's centre with its legs (waypoints and ``leg_angles_deg``; the tangential wrench

@@ -797,9 +797,13 @@ def test_a_killed_worker_is_an_honest_status_and_resumes(tmp_path):
     assert "failed: its worker process died" not in [c["status"] for c in assert_folder_matches_summary(out)["cases"]]
 
 
-def test_resume_without_a_folder_runs_in_memory():
+def test_resume_without_a_folder_is_one_line():
+    """``run(resume=True)`` without ``out`` was a NameError, then ran in memory with nothing to resume, silently:
+    it is refused (2026-12-24), and without ``resume`` the run is in memory."""
     sc = prpr_nlp.load_scenario(spiral_dict(41, cases=EVALUATE))
-    assert prpr_nlp.run(sc, resume=True).cases[0].ok
+    with pytest.raises(prpr_nlp.ScenarioError, match="^resume: needs out, the results folder to resume"):
+        prpr_nlp.run(sc, resume=True)
+    assert prpr_nlp.run(sc).cases[0].ok
 
 
 def test_plot_never_reads_outside_the_folder(tmp_path):
