@@ -39,7 +39,7 @@ def _parser() -> argparse.ArgumentParser:
     from .methods.registry import METHODS
 
     p = _Parser(prog="python -m prpr_nlp",
-                                description="Actuation-force optimisation of the kinematically redundant 3-PRPR.")
+                description="Actuation-force optimisation of the kinematically redundant 3-PRPR.")
     p.add_argument("--version", action="version", version=f"prpr_nlp {__version__}")
     sub = p.add_subparsers(dest="command", required=True)
     r = sub.add_parser("run", help="run the cases of a scenario file and write the results",

@@ -25,7 +25,7 @@ from ..evaluation.metrics import (
 from ..evaluation.run_result import RunResult
 from ..exceptions import ResultsError, ScenarioError
 from ..methods.registry import CANONICAL_FRAME
-from ..model import MANIPULATORS, Geometry, Model
+from ..model import MANIPULATORS, PRPR, Geometry, Model
 from ..model.combinations import BASE_ACTUATORS
 from ..model.frame import solved_inputs
 from .files import read_steps_csv
@@ -88,7 +88,7 @@ def entry_problem(entry) -> str | None:
         return "has an initial that is not given or optimise"
     held = entry["fixed"]
     if any(not isinstance(f, str) or f not in BASE_ACTUATORS for f in held) or len(set(held)) < len(held) or (
-            held and entry["manipulator"] != "3-PRPR"):
+            held and entry["manipulator"] != PRPR):
         return "has a fixed that is not a list of held base actuators"
     rho = entry["initial_rho1_m"]
     if rho and (len(rho) != 3 or not all(_number(x) for x in rho)):
