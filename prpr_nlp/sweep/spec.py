@@ -57,7 +57,7 @@ class Point:
 
     def label(self) -> str:
         """The varied values in words: ``platform_side_m=0.04, moment_Nm=5``."""
-        return ", ".join(f"{k}={_short(v)}" for k, v in self.values.items())
+        return _label(self.values)
 
 
 @dataclass(frozen=True)
@@ -87,6 +87,10 @@ def _short(v) -> str:
     if isinstance(v, list):
         return "[" + ", ".join(_short(x) for x in v) + "]"
     return json.dumps(v) if isinstance(v, bool) or v is None else str(v)
+
+
+def _label(values: dict) -> str:
+    return ", ".join(f"{k}={_short(v)}" for k, v in values.items())
 
 
 def _digest(obj, n: int = 64) -> str:
@@ -254,13 +258,13 @@ def load_sweep(source) -> SweepSpec:
         if not isinstance(raw["cases"], list) or not raw["cases"]:
             raise ScenarioError("cases", "must be a non-empty list of cases", raw["cases"])
         base["cases"] = copy.deepcopy(raw["cases"])
-    points, seen, same = [], {}, {}
+    points, seen, same, resolved_dicts = [], {}, {}, []
     for i, values in enumerate(_combine(vary, mode)):
         where = f"points[{i}]"
         scenario_raw = copy.deepcopy(base)
         for key, value in values.items():
             _set(scenario_raw, key, value, where)
-        label = ", ".join(f"{k}={_short(v)}" for k, v in values.items())
+        label = _label(values)
         try:
             sc = scenario_io.from_dict(scenario_raw, base_dir=base_dir)
         except ScenarioError as exc:
@@ -275,17 +279,18 @@ def load_sweep(source) -> SweepSpec:
         pid = point_id(values)
         if pid in seen:
             j, other = seen[pid]
-            there = ", ".join(f"{k}={_short(v)}" for k, v in other.items())
             problem = (f"has the same values as points[{j}] ({label})" if other == values else
-                       f"has the id {pid!r} of points[{j}] ({label}, there {there}): an id keeps letters, "
+                       f"has the id {pid!r} of points[{j}] ({label}, there {_label(other)}): an id keeps letters, "
                        f"digits and {_ID_KEPT} of the values alone, so they must differ there")
             raise ScenarioError(where, problem, None, show_value=False)
         seen[pid] = (i, values)
-        resolved = json.dumps(sc.to_dict(), sort_keys=True, default=str)
+        resolved_dict = sc.to_dict()
+        resolved = json.dumps(resolved_dict, sort_keys=True, default=str)
         if resolved in same:  # values that differ but resolve alike ([1, 1.0] of an integer key): one run twice
             raise ScenarioError(where, f"resolves to the scenario of points[{same[resolved]}] ({label})", None,
                                 show_value=False)
         same[resolved] = i
         points.append(Point(i, pid, values, sc))
-    digest = _digest({"mode": mode, "points": [[p.id, p.scenario.to_dict()] for p in points]})
+        resolved_dicts.append(resolved_dict)
+    digest = _digest({"mode": mode, "points": [[p.id, d] for p, d in zip(points, resolved_dicts)]})
     return SweepSpec(name=name, keys=tuple(vary), mode=mode, points=tuple(points), hash=digest)
